@@ -1,0 +1,43 @@
+# mien — the two commands a new user runs: `make run` and `make test`.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test lint typecheck pytest nodetest sheet bench clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+# Serve the demo on the embedded defaults (falls back to the contact sheet
+# while the server is not installed).
+run: $(STAMP)
+	$(BIN)/python -m mien_face.demo
+
+test: $(STAMP) lint typecheck pytest nodetest
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+typecheck: $(STAMP)
+	$(BIN)/mypy
+
+pytest: $(STAMP)
+	$(BIN)/pytest -q
+
+nodetest:
+	@if [ -d client_web/test ]; then node --test client_web/test/; else echo "no client_web tests yet"; fi
+
+sheet: $(STAMP)
+	$(BIN)/python -m mien_face.demo --sheet-only
+
+bench: $(STAMP)
+	$(BIN)/python bench/engine_bench.py
+	$(BIN)/python bench/render_bench.py
+
+clean:
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache

@@ -1,0 +1,154 @@
+"""Progressive animation of avatar states and their evaluation into texture coordinates,
+vectorised over many avatars. Pure numpy; time is an argument.
+
+A state row holds, for a library of E expressions, F = E + 8 numbers:
+``[w_0 .. w_{E-1}, eye_L, eye_R, gaze_x, gaze_y, yaw, pitch, roll, wrinkle]``.
+Every field approaches its target as ``x <- b + (x - b) * exp(-r * dt)``, the converging,
+closed form of the method's pupil step a <- a - c (b - ob): two steps of dt/2 give the
+same result as one of dt, so every client at any frame rate shows the same face.
+Gaze approaches at the target's own speed c (per second); the other fields at the
+library's rates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from mien_face.expressions import ExpressionLibrary
+from mien_face.mesh import F64
+
+EXTRA = ("eye_L", "eye_R", "gaze_x", "gaze_y", "yaw", "pitch", "roll", "wrinkle")
+HEAD_LIMITS = (60.0, 40.0, 40.0)  # |yaw|, |pitch|, |roll| in degrees
+
+
+def columns(lib: ExpressionLibrary) -> tuple[str, ...]:
+    """Names of the F state columns."""
+    return (*lib.names, *EXTRA)
+
+
+def width(lib: ExpressionLibrary) -> int:
+    return lib.count + len(EXTRA)
+
+
+def rates(lib: ExpressionLibrary) -> F64:
+    """(F,) approach rates per second; the gaze columns are NaN (they use the speed)."""
+    r = np.empty(width(lib))
+    e = lib.count
+    r[:e] = lib.rates["expression"]
+    r[e : e + 2] = lib.rates["eyelids"]
+    r[e + 2 : e + 4] = np.nan
+    r[e + 4 : e + 7] = lib.rates["head"]
+    r[e + 7] = lib.rates["wrinkle"]
+    return r
+
+
+def state(
+    lib: ExpressionLibrary,
+    *,
+    expressions: dict[str, float] | None = None,
+    eyes: tuple[float, float] = (0.0, 0.0),
+    gaze: tuple[float, float] = (0.0, 0.0),
+    head: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    wrinkle: float = 0.0,
+) -> F64:
+    """One state row (F,) from named fields, clamped to the valid ranges."""
+    row = np.zeros(width(lib))
+    e = lib.count
+    row[:e] = lib.weights(expressions or {})
+    row[e : e + 2] = np.clip(eyes, 0.0, 1.0)
+    row[e + 2 : e + 4] = np.clip(gaze, -1.0, 1.0)
+    row[e + 4 : e + 7] = np.clip(head, -np.asarray(HEAD_LIMITS), np.asarray(HEAD_LIMITS))
+    row[e + 7] = min(max(wrinkle, 0.0), 1.0)
+    return row
+
+
+def advance(current: F64, target: F64, dt: float, lib_rates: F64, gaze_speed: F64) -> F64:
+    """States (N, F) one step of ``dt`` seconds toward ``target`` (N, F).
+
+    ``lib_rates`` (F,) from ``rates()``; ``gaze_speed`` (N,) per avatar, per second.
+    """
+    if dt < 0:
+        raise ValueError("dt must not be negative")
+    decay = np.broadcast_to(np.exp(-lib_rates * dt), current.shape).copy()
+    e = current.shape[1] - len(EXTRA)
+    decay[:, e + 2 : e + 4] = np.exp(-np.asarray(gaze_speed, dtype=np.float64) * dt)[:, None]
+    out: F64 = target + (current - target) * decay
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Geometry:
+    """What the renderer needs for N avatars.
+
+    ``uv`` (N, V, 2) face-layer texture coordinates; ``pupil_offset`` (N, 2) added to the
+    *base* UVs for the pupil layer; ``closed`` (N, 2) cross-fade to the eyes-closed image
+    (subject's left, right); ``swell`` (N,) cheek morph; ``wrinkle`` (N,); ``head`` (N, 3)
+    yaw, pitch, roll in degrees."""
+
+    uv: npt.NDArray[np.floating]
+    pupil_offset: F64
+    closed: F64
+    swell: F64
+    wrinkle: F64
+    head: F64
+
+
+class Evaluator:
+    """Turns states into geometry for one library. Precomputes the (E+2, M*2) matrix over
+    the M vertices that any cue moves, so evaluation is one small matrix product."""
+
+    def __init__(self, lib: ExpressionLibrary) -> None:
+        self.lib = lib
+        stacked = np.concatenate([lib.displacement, lib.eyelids])  # (E+2, V, 2)
+        self.moving = np.flatnonzero(np.abs(stacked).sum(axis=(0, 2)) > 0)
+        self.matrix = stacked[:, self.moving, :].reshape(stacked.shape[0], -1)
+        self._m32 = self.matrix.astype(np.float32)
+
+    def evaluate(
+        self,
+        states: F64,
+        base_uv: npt.NDArray[np.floating],
+        ipd_uv: npt.NDArray[np.floating],
+        *,
+        dtype: type[np.floating] = np.float64,
+    ) -> Geometry:
+        """``states`` (N, F); ``base_uv`` (V, 2) shared or (N, V, 2) per avatar; ``ipd_uv``
+        (2,) or (N, 2): the avatar's interpupillary distance in u and v units."""
+        lib = self.lib
+        e = lib.count
+        n = states.shape[0]
+        w = states[:, :e]
+        eyes = states[:, e : e + 2]
+        coeffs = np.concatenate([w, eyes], axis=1)
+        m = self._m32 if dtype == np.float32 else self.matrix
+        delta = (coeffs.astype(dtype, copy=False) @ m).reshape(n, -1, 2)
+        ipd = np.asarray(ipd_uv, dtype=dtype).reshape(-1, 1, 2)
+        base = np.asarray(base_uv, dtype=dtype)
+        uv = np.empty((n, base.shape[-2], 2), dtype=dtype)
+        uv[...] = base
+        uv[:, self.moving, :] += delta * ipd
+        tx, ty = lib.gaze_travel
+        ipd2 = np.asarray(ipd_uv, dtype=np.float64).reshape(-1, 2)
+        # Pupils seen to move right by d: the pupil layer samples d to the left.
+        offset = np.stack([-states[:, e + 2] * tx, states[:, e + 3] * ty], axis=1) * ipd2
+        c0, c1 = lib.crossfade
+        t = np.clip((eyes - c0) / (c1 - c0), 0.0, 1.0)
+        closed = t * t * (3.0 - 2.0 * t)
+        swell = np.clip(w @ lib.swell, 0.0, 2.0)
+        wrinkle = np.clip(states[:, e + 7] + w @ lib.wrinkle, 0.0, 1.0)
+        return Geometry(
+            uv=uv,
+            pupil_offset=offset,
+            closed=closed,
+            swell=swell,
+            wrinkle=wrinkle,
+            head=states[:, e + 4 : e + 7].copy(),
+        )
+
+
+def settle(target: F64) -> F64:
+    """The state an avatar reaches when it holds ``target`` long enough: the target."""
+    return target.copy()
