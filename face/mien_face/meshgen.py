@@ -226,7 +226,7 @@ def build() -> dict[str, Any]:
         "bbox": [r6(xmin), r6(ymin), r6(xmax), r6(ymax)],
         "eye_triangles": eye_tris,
         "texture_size": [512, 640],
-        "camera": {"fovy_deg": 22.0, "distance": 8.0, "pivot_z": -0.9, "centre_y": r6((ymax + ymin) / 2)},
+        "camera": {"fovy_deg": 24.0, "distance": 8.0, "pivot_z": -0.9, "centre_y": r6((ymax + ymin) / 2)},
     }
 
 

@@ -1,0 +1,236 @@
+"""Avatar bundles: everything the server keeps and every client draws for one avatar —
+face layer (texture.png, alpha 0 over the eyeballs), eyes-closed image, pupil layer, the
+two masks, an optional wrinkle image, the fitted UV set and avatar.json. ``make_bundle``
+runs the whole fit; ``Bundle.write`` is atomic (a temporary folder renamed into place), so
+a failed fit never leaves a partial bundle."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from mien_face import masks
+from mien_face.errors import BundleError, ImageError, UVSetError
+from mien_face.fitting import (
+    border_colour,
+    check_same_size,
+    fit_uvs,
+    order_pupils,
+    place,
+)
+from mien_face.images import encode_png, load_image
+from mien_face.mesh import F64, Mesh, default_mesh
+from mien_face.uvset import UVSet
+
+FORMAT = "mien-avatar"
+VERSION = 1
+IMAGE_FILES = (
+    "texture.png", "closed.png", "pupil.png", "eyeball.png", "pupil_mask.png", "hole_mask.png"
+)
+OPTIONAL_FILES = ("wrinkles.png",)
+
+
+@dataclass(frozen=True, eq=False)
+class Bundle:
+    texture: Image.Image  # RGBA face layer
+    closed: Image.Image  # RGB eyes-closed face
+    pupil: Image.Image  # RGBA iris (alpha = pupil mask), moved by gaze
+    eyeball: Image.Image  # RGB photo with the iris painted out, still
+    pupil_mask: Image.Image  # L
+    hole_mask: Image.Image  # L
+    uvset: UVSet
+    meta: dict[str, Any] = field(default_factory=dict)
+    wrinkles: Image.Image | None = None  # RGBA skin folds
+
+    def files(self) -> dict[str, bytes]:
+        """File name -> bytes, avatar.json last (it lists the others' hashes)."""
+        out = {
+            "texture.png": encode_png(self.texture),
+            "closed.png": encode_png(self.closed),
+            "pupil.png": encode_png(self.pupil),
+            "eyeball.png": encode_png(self.eyeball),
+            "pupil_mask.png": encode_png(self.pupil_mask),
+            "hole_mask.png": encode_png(self.hole_mask),
+            "uvset.json": (json.dumps(self.uvset.to_json(), indent=1) + "\n").encode(),
+        }
+        if self.wrinkles is not None:
+            out["wrinkles.png"] = encode_png(self.wrinkles)
+        meta = dict(self.meta)
+        meta.update(
+            format=FORMAT,
+            version=VERSION,
+            mesh=self.uvset.mesh,
+            texture_size=list(self.texture.size),
+            files={k: hashlib.sha256(v).hexdigest() for k, v in out.items()},
+        )
+        out["avatar.json"] = (json.dumps(meta, indent=1, sort_keys=True) + "\n").encode()
+        return out
+
+    def write(self, directory: Path, *, force: bool = False) -> None:
+        """Write the bundle to ``directory`` atomically. Refuses a non-empty folder that is
+        not a bundle; replaces an existing bundle only with ``force``."""
+        directory = Path(directory)
+        if directory.exists():
+            if not directory.is_dir():
+                raise BundleError(f"{directory} exists and is not a folder")
+            if any(directory.iterdir()):
+                if not force:
+                    raise BundleError(f"{directory} is not empty (use --force to replace it)")
+                if not (directory / "avatar.json").exists():
+                    raise BundleError(f"{directory} is not an avatar bundle; not replacing it")
+        files = self.files()
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".mien-", dir=directory.parent))
+        try:
+            for name, data in files.items():
+                with open(tmp / name, "wb") as f:
+                    f.write(data)
+                    f.flush()
+                    os.fsync(f.fileno())
+            if directory.exists():
+                old = directory.with_name(directory.name + ".old-" + tmp.name[-6:])
+                directory.rename(old)
+                tmp.rename(directory)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                tmp.rename(directory)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+    @classmethod
+    def from_files(cls, files: dict[str, bytes], mesh: Mesh | None = None) -> Bundle:
+        """Validate and load a bundle given as file name -> bytes."""
+        mesh = mesh or default_mesh()
+        missing = [n for n in (*IMAGE_FILES, "uvset.json", "avatar.json") if n not in files]
+        if missing:
+            raise BundleError(f"avatar bundle lacks {', '.join(missing)}")
+        try:
+            meta = json.loads(files["avatar.json"])
+            uv_raw = json.loads(files["uvset.json"])
+        except (ValueError, UnicodeDecodeError) as e:
+            raise BundleError(f"avatar bundle has malformed JSON: {e}") from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            raise BundleError(f"avatar.json is not a {FORMAT!r} document")
+        uvset = UVSet.from_json(uv_raw, mesh)
+        modes = {"texture.png": "RGBA", "closed.png": "RGB", "pupil.png": "RGBA", "eyeball.png": "RGB",
+                 "pupil_mask.png": "L", "hole_mask.png": "L", "wrinkles.png": "RGBA"}
+        ims: dict[str, Image.Image] = {}
+        for name in (*IMAGE_FILES, *OPTIONAL_FILES):
+            if name in files:
+                ims[name] = load_image(files[name], what=name, mode=modes[name])
+        size = ims["texture.png"].size
+        for name, im in ims.items():
+            if im.size != size:
+                raise ImageError(
+                    f"{name} is {im.size[0]}×{im.size[1]}; the texture is {size[0]}×{size[1]}",
+                    code="size_mismatch",
+                )
+        return cls(
+            texture=ims["texture.png"],
+            closed=ims["closed.png"],
+            pupil=ims["pupil.png"],
+            eyeball=ims["eyeball.png"],
+            pupil_mask=ims["pupil_mask.png"],
+            hole_mask=ims["hole_mask.png"],
+            uvset=uvset,
+            meta=meta,
+            wrinkles=ims.get("wrinkles.png"),
+        )
+
+    @classmethod
+    def read(cls, directory: Path, mesh: Mesh | None = None) -> Bundle:
+        directory = Path(directory)
+        if not (directory / "avatar.json").is_file():
+            raise BundleError(f"{directory} is not an avatar bundle (no avatar.json)")
+        files = {
+            p.name: p.read_bytes()
+            for p in directory.iterdir()
+            if p.name in (*IMAGE_FILES, *OPTIONAL_FILES, "uvset.json", "avatar.json")
+        }
+        return cls.from_files(files, mesh)
+
+
+def make_bundle(
+    photo: Image.Image,
+    pupils: list[float] | tuple[float, ...],
+    *,
+    nose: tuple[float, float] | None = None,
+    eyes_closed: Image.Image | None = None,
+    pupil_mask: Image.Image | None = None,
+    hole_mask: Image.Image | None = None,
+    wrinkles: Image.Image | None = None,
+    scale_by: str = "ipd",
+    name: str = "avatar",
+    mesh: Mesh | None = None,
+) -> Bundle:
+    """Fit ``photo`` (RGB) with pupils (x1, y1, x2, y2 in photo pixels, either order).
+
+    Given masks and the eyes-closed photo must have the photo's size; they are warped
+    with the same transform. Missing masks and eyes-closed image are synthesised.
+    """
+    mesh = mesh or default_mesh()
+    pupils_px = order_pupils(pupils, photo.size)
+    nose_px: F64 | None = None
+    if nose is not None:
+        nose_px = np.asarray(nose, dtype=np.float64)
+        w, h = photo.size
+        if not (0 <= nose_px[0] < w and 0 <= nose_px[1] < h):
+            raise UVSetError(
+                f"nose ({nose_px[0]:g}, {nose_px[1]:g}) lies outside the {w}×{h} photo",
+                code="bad_nose",
+            )
+    for im, what in ((eyes_closed, "eyes-closed photo"), (pupil_mask, "pupil mask"),
+                     (hole_mask, "hole mask"), (wrinkles, "wrinkle image")):
+        if im is not None:
+            check_same_size(im, photo, what)
+    placement = place(pupils_px, mesh, nose_px=nose_px, scale_by=scale_by)
+    uvset = fit_uvs(placement, mesh, nose_px=nose_px, pupils_px=pupils_px)
+    fill = border_colour(photo)
+    texture = placement.warp(photo.convert("RGB"), fill)
+    tw, th = mesh.texture_size
+    pupils_tex = uvset.pupils_uv * np.array([tw, th])
+    ipd_px = float(uvset.ipd_uv[0] * tw)
+    size = (tw, th)
+    hole = (placement.warp(hole_mask.convert("L")) if hole_mask is not None
+            else masks.synth_hole_mask(size, pupils_tex, ipd_px))
+    pmask = (placement.warp(pupil_mask.convert("L")) if pupil_mask is not None
+             else masks.synth_pupil_mask(size, pupils_tex, ipd_px))
+    if eyes_closed is not None:
+        closed = placement.warp(eyes_closed.convert("RGB"), fill)
+    else:
+        closed = masks.synth_eyes_closed(texture, pupils_tex, ipd_px)
+    wr = placement.warp(wrinkles.convert("RGBA")) if wrinkles is not None else None
+    meta = {
+        "name": name,
+        "source": {
+            "photo_size": list(photo.size),
+            "pupils_px": pupils_px.round(2).tolist(),
+            "nose_px": None if nose_px is None else nose_px.round(2).tolist(),
+            "scale_by": scale_by,
+            "scale": round(placement.scale, 6),
+            "eyes_closed": "given" if eyes_closed is not None else "synthesised",
+            "pupil_mask": "given" if pupil_mask is not None else "synthesised",
+            "hole_mask": "given" if hole_mask is not None else "synthesised",
+        },
+    }
+    return Bundle(
+        texture=masks.face_layer(texture, hole),
+        closed=closed,
+        pupil=masks.pupil_layer(texture, pmask),
+        eyeball=masks.eyeball_layer(texture, pmask),
+        pupil_mask=pmask,
+        hole_mask=hole,
+        uvset=uvset,
+        meta=meta,
+        wrinkles=wr,
+    )
