@@ -1,0 +1,176 @@
+"""The rare control messages as JSON text frames (SPEC.md, "Control messages"):
+``encode_control(msg) -> str`` and ``decode_control(text) -> msg`` for Hello, Roster and
+ErrorMessage. Decoding checks the shape strictly, names the offending field in its
+``RemoteProtocolError``, and ignores unknown keys so later versions can add some."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from .errors import CloseCode, LocalProtocolError, RemoteProtocolError
+from .messages import (
+    MAX_AVATAR_ID_LENGTH,
+    MAX_SLOTS,
+    Claim,
+    ControlMessage,
+    ErrorMessage,
+    Hello,
+    Member,
+    Roster,
+)
+
+#: The largest control message accepted, in bytes of UTF-8 (bigger: close 1009).
+MAX_CONTROL_SIZE = 65536
+#: Tokens and URLs are opaque strings, bounded so a hostile peer cannot make us store much.
+MAX_STRING_LENGTH = 4096
+
+
+def encode_control(msg: ControlMessage) -> str:
+    """The JSON text of a control message (compact, keys in a fixed order)."""
+    obj: dict[str, Any]
+    if isinstance(msg, Hello):
+        obj = {
+            "type": "hello",
+            "version": msg.version,
+            "token": msg.token,
+            "claims": [
+                {"avatar_id": c.avatar_id, "owner_token": c.owner_token} for c in msg.claims
+            ],
+        }
+    elif isinstance(msg, Roster):
+        obj = {
+            "type": "roster",
+            "version": msg.version,
+            "room": msg.room,
+            "members": [
+                {"slot": m.slot, "avatar_id": m.avatar_id, "assets": dict(m.assets)}
+                for m in msg.members
+            ],
+            "driven": list(msg.driven),
+            "expression_library": msg.expression_library,
+        }
+    elif isinstance(msg, ErrorMessage):
+        obj = {"type": "error", "code": msg.code, "reason": msg.reason}
+    else:
+        raise LocalProtocolError(f"not a control message: {type(msg).__name__}")
+    text = json.dumps(obj, separators=(",", ":"))
+    try:
+        decode_control(text)
+    except RemoteProtocolError as exc:
+        raise LocalProtocolError(f"cannot encode {type(msg).__name__}: {exc.message}") from exc
+    return text
+
+
+def decode_control(text: str | bytes) -> ControlMessage:
+    """The control message in one websocket text frame."""
+    size = len(text) if isinstance(text, bytes) else len(text.encode("utf-8", "replace"))
+    if size > MAX_CONTROL_SIZE:
+        raise RemoteProtocolError(
+            f"control message of {size} bytes exceeds {MAX_CONTROL_SIZE}",
+            code=CloseCode.MESSAGE_TOO_BIG,
+        )
+    try:
+        obj = json.loads(text)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise RemoteProtocolError(f"control message is not valid JSON: {exc}") from None
+    if not isinstance(obj, dict):
+        raise RemoteProtocolError("control message is not a JSON object")
+    kind = obj.get("type")
+    if kind == "hello":
+        return _hello(_Obj(obj, "hello"))
+    if kind == "roster":
+        return _roster(_Obj(obj, "roster"))
+    if kind == "error":
+        o = _Obj(obj, "error")
+        code = o.integer("code", 1000, 4999)
+        return ErrorMessage(code, o.string("reason", 123))
+    if kind is None:
+        raise RemoteProtocolError("control message has no 'type'")
+    raise RemoteProtocolError(f"unknown control message type {kind!r}")
+
+
+class _Obj:
+    """A JSON object being validated; ``where`` prefixes every error ("roster.members[2]")."""
+
+    def __init__(self, obj: Any, where: str) -> None:
+        if not isinstance(obj, dict):
+            raise RemoteProtocolError(f"{where}: expected a JSON object")
+        self.obj: dict[str, Any] = obj
+        self.where = where
+
+    def get(self, key: str) -> Any:
+        if key not in self.obj:
+            raise RemoteProtocolError(f"{self.where}: missing field {key!r}")
+        return self.obj[key]
+
+    def integer(self, key: str, lo: int, hi: int) -> int:
+        v = self.get(key)
+        if type(v) is not int or not lo <= v <= hi:
+            raise RemoteProtocolError(
+                f"{self.where}: field {key!r} must be an integer in {lo}..{hi}"
+            )
+        return v
+
+    def string(self, key: str, limit: int = MAX_STRING_LENGTH, empty: bool = True) -> str:
+        v = self.get(key)
+        if not isinstance(v, str) or len(v) > limit or (not empty and not v):
+            raise RemoteProtocolError(
+                f"{self.where}: field {key!r} must be a string of at most {limit} characters"
+                + ("" if empty else ", not empty")
+            )
+        return v
+
+    def array(self, key: str, limit: int) -> list[Any]:
+        v = self.get(key)
+        if not isinstance(v, list) or len(v) > limit:
+            raise RemoteProtocolError(
+                f"{self.where}: field {key!r} must be a list of at most {limit} items"
+            )
+        return v
+
+    def avatar_id(self, key: str) -> str:
+        v = self.string(key, MAX_AVATAR_ID_LENGTH, empty=False)
+        if not all("!" <= ch <= "~" for ch in v):
+            raise RemoteProtocolError(f"{self.where}: field {key!r} must be printable ASCII")
+        return v
+
+
+def _hello(o: _Obj) -> Hello:
+    claims = []
+    for i, item in enumerate(o.array("claims", MAX_SLOTS)):
+        c = _Obj(item, f"hello.claims[{i}]")
+        claims.append(Claim(c.avatar_id("avatar_id"), c.string("owner_token")))
+    return Hello(o.integer("version", 0, 0xFFFF), o.string("token"), tuple(claims))
+
+
+def _roster(o: _Obj) -> Roster:
+    members = []
+    seen: set[int] = set()
+    for i, item in enumerate(o.array("members", MAX_SLOTS)):
+        m = _Obj(item, f"roster.members[{i}]")
+        slot = m.integer("slot", 0, MAX_SLOTS - 1)
+        if slot in seen:
+            raise RemoteProtocolError(f"roster.members[{i}]: slot {slot} listed twice")
+        seen.add(slot)
+        assets = m.get("assets")
+        if not isinstance(assets, dict) or not all(
+            isinstance(k, str) and isinstance(v, str) and len(v) <= MAX_STRING_LENGTH
+            for k, v in assets.items()
+        ):
+            raise RemoteProtocolError(
+                f"roster.members[{i}]: field 'assets' must map names to URL strings"
+            )
+        members.append(Member(slot, m.avatar_id("avatar_id"), tuple(sorted(assets.items()))))
+    driven = []
+    for s in o.array("driven", MAX_SLOTS):
+        if type(s) is not int or s not in seen:
+            raise RemoteProtocolError(f"roster: driven slot {s!r} is not a member's slot")
+        driven.append(s)
+    return Roster(
+        o.integer("version", 0, 0xFFFF),
+        o.string("room", 256),
+        tuple(members),
+        tuple(driven),
+        o.string("expression_library", 256),
+    )

@@ -1,0 +1,208 @@
+"""The protocol's messages as frozen, slotted dataclasses: the binary state messages
+(``StateUpdate``, ``RoomFrame``, ``Snapshot`` and their small companions) and the JSON
+control messages (``Hello``, ``Roster``, ``ErrorMessage``). They hold plain values only:
+quantisation lives in ``quant``, bytes in ``codec`` and text in ``control``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+#: Highest expression id (ids are u8); 0..7 are the built-in expressions.
+MAX_EXPRESSION_ID = 255
+#: Slots are 0..MAX_SLOTS-1 (7 bits on the wire: a room holds at most 128 avatars in v1).
+MAX_SLOTS = 128
+#: Avatar ids are 1..64 printable ASCII characters (0x21..0x7E).
+MAX_AVATAR_ID_LENGTH = 64
+#: The gaze speed a receiver assumes until an avatar sends one (per second).
+DEFAULT_GAZE_SPEED = 12.0
+
+NEUTRAL, MELANCHOLY, SURPRISE, FEAR, HAPPY, DISGUST, ANGER, CUNNING = range(8)
+BUILTIN_EXPRESSIONS: dict[int, str] = {
+    NEUTRAL: "neutral",
+    MELANCHOLY: "melancholy",
+    SURPRISE: "surprise",
+    FEAR: "fear",
+    HAPPY: "happy",
+    DISGUST: "disgust",
+    ANGER: "anger",
+    CUNNING: "cunning",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Fields:
+    """An avatar's target state, or the part of it that changed; ``None`` = not present.
+
+    ``expressions`` replaces the whole weight vector: ids not listed weigh 0, and ``()``
+    sets every weight to 0. ``eyes`` is (left, right) closure, 0 open .. 1 closed;
+    ``gaze`` is (x, y) in -1..1; ``gaze_speed`` is per second; ``head`` is (yaw, pitch,
+    roll) in degrees; ``wrinkle`` is 0..1.
+    """
+
+    expressions: tuple[tuple[int, float], ...] | None = None
+    eyes: tuple[float, float] | None = None
+    gaze: tuple[float, float] | None = None
+    gaze_speed: float | None = None
+    head: tuple[float, float, float] | None = None
+    wrinkle: float | None = None
+
+    def merge(self, newer: Fields) -> Fields:
+        """This state overlaid with ``newer``: per field, the latest present value wins."""
+        return Fields(
+            expressions=self.expressions if newer.expressions is None else newer.expressions,
+            eyes=self.eyes if newer.eyes is None else newer.eyes,
+            gaze=self.gaze if newer.gaze is None else newer.gaze,
+            gaze_speed=self.gaze_speed if newer.gaze_speed is None else newer.gaze_speed,
+            head=self.head if newer.head is None else newer.head,
+            wrinkle=self.wrinkle if newer.wrinkle is None else newer.wrinkle,
+        )
+
+    def is_empty(self) -> bool:
+        """True when no field is present (such an entry is not worth sending)."""
+        return all(getattr(self, f.name) is None for f in fields(self))
+
+    def is_full(self) -> bool:
+        """True when every field is present (what a snapshot entry should hold)."""
+        return all(getattr(self, f.name) is not None for f in fields(self))
+
+
+#: The state of an avatar that never sent anything; ``DEFAULT_FIELDS.merge(x)`` is full.
+DEFAULT_FIELDS = Fields(
+    expressions=(),
+    eyes=(0.0, 0.0),
+    gaze=(0.0, 0.0),
+    gaze_speed=DEFAULT_GAZE_SPEED,
+    head=(0.0, 0.0, 0.0),
+    wrinkle=0.0,
+)
+
+
+# -- binary messages ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class AvatarEntry:
+    """One avatar's (changed) fields inside a RoomFrame or Snapshot, addressed by slot."""
+
+    slot: int
+    fields: Fields
+
+
+@dataclass(frozen=True, slots=True)
+class Join:
+    """Presence: ``avatar_id`` now occupies ``slot`` (asset URLs come from the Roster)."""
+
+    slot: int
+    avatar_id: str
+
+
+@dataclass(frozen=True, slots=True)
+class StateUpdate:
+    """Client -> server: new target fields for an avatar this connection drives."""
+
+    slot: int
+    fields: Fields
+
+
+@dataclass(frozen=True, slots=True)
+class SnapshotRequest:
+    """Client -> server: I saw a gap (or an epoch change); send me a Snapshot."""
+
+
+@dataclass(frozen=True, slots=True)
+class Ping:
+    """Either direction: answer with a Pong carrying the same nonce (u32)."""
+
+    nonce: int
+
+
+@dataclass(frozen=True, slots=True)
+class Pong:
+    """The answer to a Ping."""
+
+    nonce: int
+
+
+@dataclass(frozen=True, slots=True)
+class RoomFrame:
+    """Server -> client, once per room per tick: what changed during that tick.
+
+    A receiver applies ``leaves``, then ``joins``, then ``updates``. ``seq`` counts frames
+    modulo 2**16 within ``epoch`` (see ``sequence``); a receiver that sees anything but
+    the next seq of the same epoch sends a SnapshotRequest.
+    """
+
+    epoch: int
+    seq: int
+    updates: tuple[AvatarEntry, ...] = ()
+    joins: tuple[Join, ...] = ()
+    leaves: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """Server -> client: the whole room as of frame (epoch, seq); the next frame is seq+1.
+
+    ``members`` maps every occupied slot to its avatar; ``entries`` hold each member's full
+    state (a member without an entry has ``DEFAULT_FIELDS``).
+    """
+
+    epoch: int
+    seq: int
+    entries: tuple[AvatarEntry, ...] = ()
+    members: tuple[Join, ...] = ()
+
+
+# -- JSON control messages ---------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Claim:
+    """In a Hello: the client asks to drive ``avatar_id``, proving it with its owner token."""
+
+    avatar_id: str
+    owner_token: str
+
+
+@dataclass(frozen=True, slots=True)
+class Hello:
+    """Client -> server, the first message: protocol version, room join token, claims."""
+
+    version: int
+    token: str
+    claims: tuple[Claim, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Member:
+    """In a Roster: who holds a slot, and the content-addressed URLs of its assets
+    (``assets`` is sorted (name, url) pairs, e.g. ("texture", "/assets/sha256-...") )."""
+
+    slot: int
+    avatar_id: str
+    assets: tuple[tuple[str, str], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Roster:
+    """Server -> client after Hello and whenever membership changes: the room's members,
+    the slots this connection drives, and the expression library's version."""
+
+    version: int
+    room: str
+    members: tuple[Member, ...]
+    driven: tuple[int, ...] = ()
+    expression_library: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class ErrorMessage:
+    """Server -> client: an error, usually just before closing with the same ``code``."""
+
+    code: int
+    reason: str
+
+
+BinaryMessage = StateUpdate | SnapshotRequest | Ping | Pong | RoomFrame | Snapshot
+ControlMessage = Hello | Roster | ErrorMessage
+Message = BinaryMessage | ControlMessage

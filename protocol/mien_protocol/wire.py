@@ -1,0 +1,304 @@
+"""The binary building blocks shared by every message (SPEC.md, "Building blocks"): a
+bounds-checked ``Reader``, LEB128 varints, slots, avatar ids, and the field mask with its
+payload. Encoders here trust their caller to have validated ranges; readers trust nothing
+and raise ``RemoteProtocolError`` naming the problem ("truncated ..." when bytes run out)."""
+
+from __future__ import annotations
+
+import struct
+from itertools import pairwise
+
+from .errors import LocalProtocolError, RemoteProtocolError
+from .messages import MAX_AVATAR_ID_LENGTH, MAX_SLOTS, AvatarEntry, Fields, Join
+from .quant import (
+    EYELID_SCALE,
+    GAZE_SCALE,
+    SPEED_SCALE,
+    WEIGHT_SCALE,
+    angle_code,
+    expression_codes,
+    eyelid_code,
+    gaze_code,
+    speed_code,
+    wrinkle_code,
+)
+
+# Field-mask bits (bits 0-1 are the expression form: 0 absent, 1 or 2 pairs, 3 counted).
+EXPR_FORM = 0x03
+EXPR_COUNTED = 0x03
+EYES = 0x04
+GAZE = 0x08
+GAZE_SPEED = 0x10
+HEAD = 0x20
+WRINKLE = 0x40
+RESERVED = 0x80
+#: In an entry's slot byte: this entry reuses the previous entry's mask (no mask byte).
+REPEAT_MASK = 0x80
+
+MAXU32 = 0xFFFFFFFF
+_I8X2 = struct.Struct("<bb")
+_I8X3 = struct.Struct("<bbb")
+U16 = struct.Struct("<H")
+U32 = struct.Struct("<I")
+
+
+class Reader:
+    """A cursor over one message; every read names what it expected, for error text."""
+
+    __slots__ = ("data", "pos")
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+        self.pos = 0
+
+    def u8(self, what: str) -> int:
+        pos = self.pos
+        if pos >= len(self.data):
+            raise RemoteProtocolError(f"truncated message: expected {what}")
+        self.pos = pos + 1
+        return self.data[pos]
+
+    def take(self, n: int, what: str) -> bytes:
+        end = self.pos + n
+        if end > len(self.data):
+            raise RemoteProtocolError(f"truncated message: expected {what}")
+        chunk = self.data[self.pos : end]
+        self.pos = end
+        return chunk
+
+    def u16(self, what: str) -> int:
+        value: int = U16.unpack(self.take(2, what))[0]
+        return value
+
+    def u32(self, what: str) -> int:
+        value: int = U32.unpack(self.take(4, what))[0]
+        return value
+
+    def varint(self, what: str) -> int:
+        """An unsigned LEB128 varint of at most 32 bits, in its shortest form."""
+        value = shift = 0
+        for i in range(5):
+            b = self.u8(what)
+            value |= (b & 0x7F) << shift
+            if not b & 0x80:
+                if b == 0 and i > 0:
+                    raise RemoteProtocolError(f"non-canonical varint for {what}")
+                if value > MAXU32:
+                    break
+                return value
+            shift += 7
+        raise RemoteProtocolError(f"varint for {what} exceeds 32 bits")
+
+    def count(self, what: str, limit: int) -> int:
+        n = self.u8(what)
+        if n > limit:
+            raise RemoteProtocolError(f"{what} {n} beyond the limit of {limit}")
+        return n
+
+    def slot(self, what: str, after: int) -> int:
+        """A u8 slot, which must be below MAX_SLOTS and above ``after`` (lists ascend)."""
+        s = self.u8(what)
+        if s >= MAX_SLOTS:
+            raise RemoteProtocolError(f"{what} {s} beyond the limit of {MAX_SLOTS - 1}")
+        if s <= after:
+            raise RemoteProtocolError(f"{what}s not ascending: slot {s} after slot {after}")
+        return s
+
+    def end(self) -> None:
+        extra = len(self.data) - self.pos
+        if extra:
+            raise RemoteProtocolError(f"{extra} trailing byte(s) after the message")
+
+
+def write_varint(out: bytearray, value: int) -> None:
+    while value > 0x7F:
+        out.append((value & 0x7F) | 0x80)
+        value >>= 7
+    out.append(value)
+
+
+def check_u32(value: int, what: str) -> None:
+    if type(value) is not int or not 0 <= value <= MAXU32:
+        raise LocalProtocolError(f"{what} {value!r} is not in 0..{MAXU32}")
+
+
+def check_slot(slot: int) -> None:
+    if type(slot) is not int or not 0 <= slot < MAX_SLOTS:
+        raise LocalProtocolError(f"slot {slot!r} is not in 0..{MAX_SLOTS - 1}")
+
+
+def _valid_avatar_id(raw: bytes) -> bool:
+    return 1 <= len(raw) <= MAX_AVATAR_ID_LENGTH and all(0x21 <= b <= 0x7E for b in raw)
+
+
+def write_join(out: bytearray, join: Join) -> None:
+    check_slot(join.slot)
+    try:
+        raw = join.avatar_id.encode("ascii")
+    except (UnicodeEncodeError, AttributeError):
+        raw = b""
+    if not _valid_avatar_id(raw):
+        raise LocalProtocolError(
+            f"avatar id {join.avatar_id!r} is not 1..{MAX_AVATAR_ID_LENGTH} printable ASCII"
+        )
+    out.append(join.slot)
+    out.append(len(raw))
+    out += raw
+
+
+def read_joins(r: Reader, what: str) -> tuple[Join, ...]:
+    n = r.count(f"{what} count", MAX_SLOTS)
+    joins = []
+    prev = -1
+    for _ in range(n):
+        prev = r.slot(f"{what} slot", prev)
+        length = r.u8("avatar id length")
+        raw = r.take(length, "avatar id")
+        if not _valid_avatar_id(raw):
+            raise RemoteProtocolError(
+                f"avatar id {raw!r} is not 1..{MAX_AVATAR_ID_LENGTH} printable ASCII"
+            )
+        joins.append(Join(prev, raw.decode("ascii")))
+    return tuple(joins)
+
+
+def encode_fields(f: Fields) -> tuple[int, bytes]:
+    """The field mask and payload of ``f`` (values are quantised here)."""
+    mask = 0
+    out = bytearray()
+    if f.expressions is not None:
+        pairs = expression_codes(f.expressions)
+        n = len(pairs)
+        if n == 1 or n == 2:
+            mask = n
+        else:
+            mask = EXPR_COUNTED
+            out.append(n)
+        for eid, q in pairs:
+            out.append(eid)
+            out.append(q)
+    if f.eyes is not None:
+        mask |= EYES
+        out.append(eyelid_code(f.eyes[0]) | eyelid_code(f.eyes[1]) << 4)
+    if f.gaze is not None:
+        mask |= GAZE
+        out += _I8X2.pack(gaze_code(f.gaze[0]), gaze_code(f.gaze[1]))
+    if f.gaze_speed is not None:
+        mask |= GAZE_SPEED
+        out.append(speed_code(f.gaze_speed))
+    if f.head is not None:
+        mask |= HEAD
+        h = f.head
+        out += _I8X3.pack(angle_code(h[0]), angle_code(h[1]), angle_code(h[2]))
+    if f.wrinkle is not None:
+        mask |= WRINKLE
+        out.append(wrinkle_code(f.wrinkle))
+    return mask, bytes(out)
+
+
+def read_fields(r: Reader, mask: int) -> Fields:
+    if mask & RESERVED:
+        raise RemoteProtocolError(f"reserved field-mask bit set in mask 0x{mask:02x}")
+    if mask == 0:
+        raise RemoteProtocolError("empty field mask: an entry must carry a field")
+    expressions: tuple[tuple[int, float], ...] | None = None
+    eyes: tuple[float, float] | None = None
+    gaze: tuple[float, float] | None = None
+    gaze_speed: float | None = None
+    head: tuple[float, float, float] | None = None
+    wrinkle: float | None = None
+    form = mask & EXPR_FORM
+    if form:
+        n = form
+        if form == EXPR_COUNTED:
+            n = r.u8("expression count")
+            if n in (1, 2):
+                raise RemoteProtocolError(
+                    f"non-canonical expression count {n}: use the short form in the mask"
+                )
+        pairs = []
+        prev = -1
+        for _ in range(n):
+            eid = r.u8("expression id")
+            q = r.u8("expression weight")
+            if eid == prev:
+                raise RemoteProtocolError(f"duplicate expression id {eid}")
+            if eid < prev:
+                raise RemoteProtocolError(f"expression ids out of order: {eid} after {prev}")
+            if q == 0:
+                raise RemoteProtocolError(f"zero weight for expression id {eid}: omit the id")
+            pairs.append((eid, q / WEIGHT_SCALE))
+            prev = eid
+        expressions = tuple(pairs)
+    if mask & EYES:
+        b = r.u8("eyelids")
+        eyes = ((b & 0x0F) / EYELID_SCALE, (b >> 4) / EYELID_SCALE)
+    if mask & GAZE:
+        gx, gy = _I8X2.unpack(r.take(2, "gaze"))
+        if gx == -128 or gy == -128:
+            raise RemoteProtocolError("gaze value -128 out of range -127..127")
+        gaze = (gx / GAZE_SCALE, gy / GAZE_SCALE)
+    if mask & GAZE_SPEED:
+        gaze_speed = r.u8("gaze speed") / SPEED_SCALE
+    if mask & HEAD:
+        yaw, pitch, roll = _I8X3.unpack(r.take(3, "head pose"))
+        if -128 in (yaw, pitch, roll):
+            raise RemoteProtocolError("head angle -128 out of range -127..127")
+        head = (float(yaw), float(pitch), float(roll))
+    if mask & WRINKLE:
+        wrinkle = r.u8("wrinkle") / WEIGHT_SCALE
+    return Fields(expressions, eyes, gaze, gaze_speed, head, wrinkle)
+
+
+def write_entries(out: bytearray, entries: tuple[AvatarEntry, ...] | list[AvatarEntry]) -> None:
+    """Entries by ascending slot; an entry whose mask equals the previous one's sets
+    REPEAT_MASK in its slot byte instead of repeating the mask."""
+    prev_slot = -1
+    prev_mask = -1
+    for e in sorted(entries, key=_entry_slot) if _unsorted(entries) else entries:
+        check_slot(e.slot)
+        if e.slot == prev_slot:
+            raise LocalProtocolError(f"slot {e.slot} has two entries in one message")
+        mask, payload = encode_fields(e.fields)
+        if mask == 0:
+            raise LocalProtocolError(f"entry for slot {e.slot} has no fields")
+        if mask == prev_mask:
+            out.append(e.slot | REPEAT_MASK)
+        else:
+            out.append(e.slot)
+            out.append(mask)
+        out += payload
+        prev_slot, prev_mask = e.slot, mask
+
+
+def _entry_slot(e: AvatarEntry) -> int:
+    return e.slot
+
+
+def _unsorted(entries: tuple[AvatarEntry, ...] | list[AvatarEntry]) -> bool:
+    return any(a.slot > b.slot for a, b in pairwise(entries))
+
+
+def read_entries(r: Reader, n: int) -> tuple[AvatarEntry, ...]:
+    entries = []
+    prev_slot = -1
+    prev_mask = -1
+    for _ in range(n):
+        b = r.u8("entry slot")
+        slot = b & ~REPEAT_MASK
+        if slot <= prev_slot:
+            raise RemoteProtocolError(f"entry slots not ascending: slot {slot} after {prev_slot}")
+        if b & REPEAT_MASK:
+            if prev_mask < 0:
+                raise RemoteProtocolError("repeat-mask flag on the first entry")
+            mask = prev_mask
+        else:
+            mask = r.u8("field mask")
+            if mask == prev_mask:
+                raise RemoteProtocolError(
+                    f"non-canonical entry: mask 0x{mask:02x} repeats the previous entry's"
+                    " (set the repeat flag instead)"
+                )
+        entries.append(AvatarEntry(slot, read_fields(r, mask)))
+        prev_slot, prev_mask = slot, mask
+    return tuple(entries)
