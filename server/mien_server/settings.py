@@ -1,0 +1,51 @@
+"""Server settings, from arguments or ``MIEN_*`` environment variables (pydantic-settings).
+Defaults are the embedded single-process set-up: SQLite under ``data_dir``, in-process
+room fan-out, anyone may create rooms and avatars (as with a meeting link)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="MIEN_", extra="ignore")
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    data_dir: Path = Path("var")
+    # SQLAlchemy async URL; default sqlite+aiosqlite:///<data_dir>/mien.db
+    database_url: str | None = None
+    # HMAC key for join tokens; when unset a random one is made and kept in data_dir/secret
+    secret: str | None = None
+    # When set, creating rooms and avatars needs header 'X-API-Key: <key>'
+    api_key: str | None = None
+    # Extra websocket Origins allowed besides the server's own (same host:port)
+    allowed_origins: list[str] = Field(default_factory=list)
+    public_url: str | None = None  # base URL for links; default http://host:port
+
+    tick_hz: float = 30.0
+    max_frame_bytes: int = 64 * 1024
+    max_upload_bytes: int = 8 * 1024 * 1024
+    max_pixels: int = 4096 * 4096
+    rate_per_s: float = 90.0  # state updates a connection may send per second
+    rate_burst: int = 120
+    max_members_per_room: int = 255
+    max_connections_per_client: int = 64  # per remote address
+    max_connections: int = 10000  # per node
+    ping_interval_s: float = 20.0
+    ping_timeout_s: float = 20.0
+    handshake_timeout_s: float = 10.0
+    send_timeout_s: float = 10.0  # a member whose socket takes longer is dropped
+    join_token_ttl_s: int = 24 * 3600
+
+    def sqlite_path(self) -> Path:
+        return self.data_dir / "mien.db"
+
+    def db_url(self) -> str:
+        return self.database_url or f"sqlite+aiosqlite:///{self.sqlite_path()}"
+
+    def base_url(self) -> str:
+        return self.public_url or f"http://{self.host}:{self.port}"
