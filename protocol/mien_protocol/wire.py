@@ -156,7 +156,7 @@ def read_joins(r: Reader, what: str) -> tuple[Join, ...]:
         raw = r.take(length, "avatar id")
         if not _valid_avatar_id(raw):
             raise RemoteProtocolError(
-                f"avatar id {raw!r} is not 1..{MAX_AVATAR_ID_LENGTH} printable ASCII"
+                f"avatar id of {length} bytes is not 1..{MAX_AVATAR_ID_LENGTH} printable ASCII"
             )
         joins.append(Join(prev, raw.decode("ascii")))
     return tuple(joins)

@@ -1,0 +1,314 @@
+"""The golden vectors shared by the Python and JavaScript codecs, and the language-neutral
+JSON form of a binary message they are written in: ``python -m mien_protocol.vectors``
+rewrites protocol/vectors/codec_valid.json and codec_invalid.json from the tables below,
+checking each vector against this codec first (a test keeps the files and tables equal)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from .codec import decode, encode
+from .errors import CloseCode, RemoteProtocolError
+from .messages import (
+    DEFAULT_FIELDS,
+    AvatarEntry,
+    BinaryMessage,
+    Fields,
+    Join,
+    Ping,
+    Pong,
+    RoomFrame,
+    Snapshot,
+    SnapshotRequest,
+    StateUpdate,
+)
+from .quant import quantise
+
+VALID_FORMAT = (
+    "mien binary protocol v1 golden vectors (protocol/SPEC.md). Each vector: name, hex (the "
+    "whole websocket binary message), message. A message is an object with 'type' one of "
+    "state_update {slot, fields}, snapshot_request {}, ping {nonce}, pong {nonce}, "
+    "room_frame {epoch, seq, updates: [{slot, fields}], joins: [{slot, avatar_id}], "
+    "leaves: [slot]}, snapshot {epoch, seq, members: [{slot, avatar_id}], entries: "
+    "[{slot, fields}]}. fields is an object whose keys are all optional (absent = field not "
+    "present): expressions [[id, weight]], eyes [left, right], gaze [x, y], gaze_speed, "
+    "head [yaw, pitch, roll] (degrees), wrinkle. Numbers are the decoded (dequantised) "
+    "values, exactly q/scale as IEEE doubles; compare numerically. Check both ways: "
+    "decode(hex) equals message, encode(message) equals hex; every strict prefix of hex must "
+    "fail as truncated, and hex plus any trailing byte must fail."
+)
+INVALID_FORMAT = (
+    "mien binary protocol v1 malformed inputs (protocol/SPEC.md). Each vector: name, hex, "
+    "code (the websocket close code the receiver closes with), error (a fragment that the "
+    "decoder's error message contains). Decoding hex must fail with exactly that code."
+)
+
+
+def fields_to_json(f: Fields) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if f.expressions is not None:
+        out["expressions"] = [[eid, w] for eid, w in f.expressions]
+    if f.eyes is not None:
+        out["eyes"] = list(f.eyes)
+    if f.gaze is not None:
+        out["gaze"] = list(f.gaze)
+    if f.gaze_speed is not None:
+        out["gaze_speed"] = f.gaze_speed
+    if f.head is not None:
+        out["head"] = list(f.head)
+    if f.wrinkle is not None:
+        out["wrinkle"] = f.wrinkle
+    return out
+
+
+def fields_from_json(obj: dict[str, Any]) -> Fields:
+    def pair(key: str) -> tuple[float, float] | None:
+        v = obj.get(key)
+        return None if v is None else (float(v[0]), float(v[1]))
+
+    ex = obj.get("expressions")
+    head = obj.get("head")
+    return Fields(
+        expressions=None if ex is None else tuple((int(i), float(w)) for i, w in ex),
+        eyes=pair("eyes"),
+        gaze=pair("gaze"),
+        gaze_speed=None if obj.get("gaze_speed") is None else float(obj["gaze_speed"]),
+        head=None if head is None else (float(head[0]), float(head[1]), float(head[2])),
+        wrinkle=None if obj.get("wrinkle") is None else float(obj["wrinkle"]),
+    )
+
+
+def _entries(entries: tuple[AvatarEntry, ...]) -> list[dict[str, Any]]:
+    return [{"slot": e.slot, "fields": fields_to_json(e.fields)} for e in entries]
+
+
+def _joins(joins: tuple[Join, ...]) -> list[dict[str, Any]]:
+    return [{"slot": j.slot, "avatar_id": j.avatar_id} for j in joins]
+
+
+def message_to_json(msg: BinaryMessage) -> dict[str, Any]:
+    """The vectors' JSON form of a binary message."""
+    if isinstance(msg, StateUpdate):
+        return {"type": "state_update", "slot": msg.slot, "fields": fields_to_json(msg.fields)}
+    if isinstance(msg, SnapshotRequest):
+        return {"type": "snapshot_request"}
+    if isinstance(msg, Ping | Pong):
+        return {"type": "ping" if isinstance(msg, Ping) else "pong", "nonce": msg.nonce}
+    if isinstance(msg, RoomFrame):
+        return {
+            "type": "room_frame",
+            "epoch": msg.epoch,
+            "seq": msg.seq,
+            "updates": _entries(msg.updates),
+            "joins": _joins(msg.joins),
+            "leaves": list(msg.leaves),
+        }
+    return {
+        "type": "snapshot",
+        "epoch": msg.epoch,
+        "seq": msg.seq,
+        "members": _joins(msg.members),
+        "entries": _entries(msg.entries),
+    }
+
+
+def message_from_json(obj: dict[str, Any]) -> BinaryMessage:
+    """The binary message written as ``obj`` (the inverse of ``message_to_json``)."""
+
+    def entries(key: str) -> tuple[AvatarEntry, ...]:
+        return tuple(AvatarEntry(e["slot"], fields_from_json(e["fields"])) for e in obj[key])
+
+    def joins(key: str) -> tuple[Join, ...]:
+        return tuple(Join(j["slot"], j["avatar_id"]) for j in obj[key])
+
+    kind = obj["type"]
+    if kind == "state_update":
+        return StateUpdate(obj["slot"], fields_from_json(obj["fields"]))
+    if kind == "snapshot_request":
+        return SnapshotRequest()
+    if kind in ("ping", "pong"):
+        return (Ping if kind == "ping" else Pong)(obj["nonce"])
+    if kind == "room_frame":
+        return RoomFrame(
+            obj["epoch"], obj["seq"], entries("updates"), joins("joins"), tuple(obj["leaves"])
+        )
+    if kind == "snapshot":
+        return Snapshot(obj["epoch"], obj["seq"], entries("entries"), joins("members"))
+    raise ValueError(f"unknown message type {kind!r}")
+
+
+def _gaze(slot: int, x: float, y: float) -> AvatarEntry:
+    return AvatarEntry(slot, Fields(gaze=(x, y)))
+
+
+_TRACKING = Fields(eyes=(0.2, 0.2), gaze=(0.1, -0.05), head=(12.0, -4.0, 1.0))
+_EVERYTHING = Fields(
+    expressions=((4, 0.75), (2, 0.2), (200, 1.0)),
+    eyes=(1.0, 0.0),
+    gaze=(-1.0, 1.0),
+    gaze_speed=12.0,
+    head=(-127.0, 45.0, 127.0),
+    wrinkle=0.5,
+)
+
+VALID: list[tuple[str, BinaryMessage]] = [
+    ("state_update_gaze", StateUpdate(0, Fields(gaze=(0.5, -0.25)))),
+    ("state_update_one_expression", StateUpdate(3, Fields(expressions=((4, 1.0),)))),
+    ("state_update_two_expressions", StateUpdate(3, Fields(expressions=((1, 0.4), (4, 0.6))))),
+    ("state_update_expressions_all_zero", StateUpdate(3, Fields(expressions=()))),
+    ("state_update_wink", StateUpdate(127, Fields(eyes=(1.0, 0.0)))),
+    ("state_update_every_field", StateUpdate(9, _EVERYTHING)),
+    ("state_update_gaze_speed_only", StateUpdate(1, Fields(gaze_speed=63.75))),
+    ("snapshot_request", SnapshotRequest()),
+    ("ping", Ping(0)),
+    ("pong_max_nonce", Pong(0xFFFFFFFF)),
+    ("room_frame_empty", RoomFrame(0, 0)),
+    ("room_frame_one_gaze", RoomFrame(1, 42, (_gaze(2, 0.3, 0.1),))),
+    ("room_frame_blink", RoomFrame(1, 43, (AvatarEntry(0, Fields(eyes=(1.0, 1.0))),))),
+    (
+        "room_frame_continuous_repeat_mask",
+        RoomFrame(1, 44, tuple(AvatarEntry(s, _TRACKING) for s in range(4))),
+    ),
+    (
+        "room_frame_mixed_masks",
+        RoomFrame(2, 7, (_gaze(0, 0, 0), AvatarEntry(1, _EVERYTHING), _gaze(5, 1, 1))),
+    ),
+    (
+        "room_frame_presence",
+        RoomFrame(
+            1,
+            45,
+            (AvatarEntry(3, DEFAULT_FIELDS), _gaze(4, -0.5, 0.5)),
+            (Join(3, "sha256-3f2a"), Join(6, "bob~_-.!")),
+            (3, 5),
+        ),
+    ),
+    ("room_frame_leave_only", RoomFrame(1, 46, (), (), (127,))),
+    ("room_frame_seq_wraps", RoomFrame(300, 65535, (_gaze(0, 0.2, 0.2),))),
+    ("room_frame_max_epoch", RoomFrame(0xFFFFFFFF, 0, (_gaze(0, 0.2, 0.2),))),
+    (
+        "room_frame_62_updates",
+        RoomFrame(3, 1, tuple(_gaze(s, s / 127, 0) for s in range(62))),
+    ),
+    (
+        "room_frame_63_updates_count_escape",
+        RoomFrame(3, 2, tuple(_gaze(s, s / 127, 0) for s in range(63))),
+    ),
+    (
+        "room_frame_128_updates",
+        RoomFrame(3, 3, tuple(_gaze(s, 0, -s / 127) for s in range(128))),
+    ),
+    ("snapshot_empty_room", Snapshot(5, 9)),
+    (
+        "snapshot",
+        Snapshot(
+            5,
+            10,
+            (AvatarEntry(0, DEFAULT_FIELDS), AvatarEntry(2, DEFAULT_FIELDS.merge(_EVERYTHING))),
+            (Join(0, "alice"), Join(1, "carol"), Join(2, "dave")),
+        ),
+    ),
+]
+
+_P = CloseCode.PROTOCOL_ERROR
+INVALID: list[tuple[str, str, CloseCode, str]] = [
+    ("empty", "", _P, "truncated"),
+    ("kind_zero", "00", _P, "unknown message kind 0x00"),
+    ("kind_unknown", "06", _P, "unknown message kind 0x06"),
+    ("kind_7f", "7f", _P, "unknown message kind 0x7f"),
+    ("trailing_byte", "0300", _P, "trailing byte"),
+    ("truncated_gaze", "0200087f", _P, "truncated message: expected gaze"),
+    ("state_update_slot_beyond_limit", "0280080000", _P, "slot 128 beyond the limit"),
+    ("reserved_mask_bit", "020088", _P, "reserved field-mask bit"),
+    ("empty_mask", "020000", _P, "empty field mask"),
+    ("duplicate_expression_id", "0200020401040a", _P, "duplicate expression id 4"),
+    ("expression_ids_out_of_order", "02000204010301", _P, "out of order"),
+    ("zero_expression_weight", "0200010400", _P, "zero weight for expression id 4"),
+    ("non_canonical_expression_count", "020003010401", _P, "non-canonical expression count"),
+    ("gaze_minus_128", "0200088000", _P, "gaze value -128"),
+    ("head_minus_128", "0200200000" + "80", _P, "head angle -128"),
+    ("ping_truncated", "04010203", _P, "truncated message: expected ping nonce"),
+    ("varint_non_canonical", "808000" + "0000", _P, "non-canonical varint for epoch"),
+    ("varint_over_32_bits", "80ffffffff1f0000", _P, "exceeds 32 bits"),
+    ("varint_too_long", "808080808080", _P, "exceeds 32 bits"),
+    ("update_count_escape_beyond_128", "bf42000000", _P, "update count 129 beyond"),
+    ("entry_slots_not_ascending", "8200000002080000010800", _P, "slot 1 after 2"),
+    ("entry_slot_repeated", "8200000002080000820000", _P, "slot 2 after 2"),
+    ("repeat_flag_on_first_entry", "810000008200", _P, "repeat-mask flag on the first"),
+    ("explicit_repeated_mask", "8200000000080000010800", _P, "non-canonical entry: mask 0x08"),
+    ("empty_presence", "c000000000" + "00", _P, "empty presence section"),
+    ("leave_slot_beyond_limit", "c0000000018000", _P, "leave slot 128 beyond the limit"),
+    ("leave_slots_not_ascending", "c000000002050500", _P, "leave slots not ascending"),
+    ("avatar_id_empty", "c00000000001000000", _P, "avatar id of 0 bytes is not"),
+    ("avatar_id_space", "c0000000000101026120", _P, "printable ASCII"),
+    ("avatar_id_too_long", "c000000000010141" + "61" * 65, _P, "avatar id of 65 bytes"),
+    ("update_for_leaving_slot", "c10000000103000308" + "0000", _P, "which leaves in this frame"),
+    ("snapshot_entry_count_beyond_members", "010000000001", _P, "entry count 1 beyond"),
+    ("snapshot_entry_not_member", "010000000100016101010800" + "00", _P, "not a member"),
+]
+
+
+def _check_prefixes(name: str, data: bytes) -> None:
+    for n in range(len(data)):
+        try:
+            decode(data[:n])
+        except RemoteProtocolError as exc:
+            if "truncated" not in exc.message:
+                raise AssertionError(f"{name}: prefix {n} fails as {exc.message!r}") from None
+        else:
+            raise AssertionError(f"{name}: prefix of {n} bytes decodes")
+
+
+def valid_document() -> dict[str, Any]:
+    vectors = []
+    for name, msg in VALID:
+        data = encode(msg)
+        expected = quantise(msg)
+        if decode(data) != expected:
+            raise AssertionError(f"{name}: does not round-trip")
+        _check_prefixes(name, data)
+        vectors.append({"name": name, "hex": data.hex(), "message": message_to_json(expected)})
+    return {"format": VALID_FORMAT, "version": 1, "vectors": vectors}
+
+
+def invalid_document() -> dict[str, Any]:
+    vectors = []
+    for name, hexstr, code, fragment in INVALID:
+        try:
+            decode(bytes.fromhex(hexstr))
+        except RemoteProtocolError as exc:
+            if fragment not in exc.message or exc.code != code:
+                raise AssertionError(f"{name}: fails as {exc!r}, not {fragment!r}") from None
+        else:
+            raise AssertionError(f"{name}: decodes")
+        vectors.append({"name": name, "hex": hexstr, "code": int(code), "error": fragment})
+    return {"format": INVALID_FORMAT, "version": 1, "vectors": vectors}
+
+
+def render(document: dict[str, Any]) -> str:
+    """The exact text of a vectors file (a test compares the files with this): one vector
+    per line, so a change to one vector is a one-line diff."""
+    head = {k: v for k, v in document.items() if k != "vectors"}
+    lines = [json.dumps(v, separators=(", ", ": ")) for v in document["vectors"]]
+    body = json.dumps(head, indent=1)[:-2]
+    return body + ',\n "vectors": [\n  ' + ",\n  ".join(lines) + "\n ]\n}\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .data import vectors_dir
+
+    out = Path(argv[0]) if argv else vectors_dir()
+    for filename, document in (
+        ("codec_valid.json", valid_document()),
+        ("codec_invalid.json", invalid_document()),
+    ):
+        (out / filename).write_text(render(document), encoding="ascii")
+        print(f"wrote {out / filename} ({len(document['vectors'])} vectors)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
