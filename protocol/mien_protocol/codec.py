@@ -47,6 +47,7 @@ __all__ = [
     "encode",
     "encode_control",
     "encode_room_frame",
+    "room_frame_update_count",
 ]
 
 PROTOCOL_VERSION = 1
@@ -181,6 +182,19 @@ def decode(data: bytes) -> BinaryMessage:
         raise RemoteProtocolError(f"unknown message kind 0x{first:02x}")
     r.end()
     return msg
+
+
+def room_frame_update_count(data: bytes) -> int:
+    """How many avatar updates a RoomFrame holds, read from its first bytes only (for load
+    tests that count what they receive without decoding it)."""
+    if not data or not data[0] & Kind.ROOM_FRAME:
+        raise RemoteProtocolError("not a RoomFrame")
+    n = data[0] & FRAME_COUNT
+    if n == _COUNT_ESCAPE:
+        if len(data) < 2:
+            raise RemoteProtocolError("truncated message: expected update count")
+        n += data[1]
+    return n
 
 
 def _decode_room_frame(r: Reader, first: int) -> RoomFrame:

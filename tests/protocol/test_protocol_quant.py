@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from mien_protocol.codec import decode, encode, encode_room_frame
+from mien_protocol.codec import decode, encode, encode_room_frame, room_frame_update_count
 from mien_protocol.errors import LocalProtocolError
 from mien_protocol.messages import (
     DEFAULT_FIELDS,
@@ -139,3 +139,9 @@ def test_continuous_script_sizes(avatars: int, bytes_per_avatar_second: float) -
     frame = _ws(entries)
     assert frame == WS_HEADER + 4 + 8 + 7 * (avatars - 1)
     assert frame * 30 / avatars == bytes_per_avatar_second
+
+
+@pytest.mark.parametrize("n", [0, 1, 62, 63, 64, 128])
+def test_update_count_is_read_from_the_header(n: int) -> None:
+    data = encode_room_frame(1, 1, [AvatarEntry(s, Fields(wrinkle=0.5)) for s in range(n)])
+    assert room_frame_update_count(data) == n == len(decode(data).updates)  # type: ignore[union-attr]
