@@ -1,0 +1,153 @@
+// The rare control messages as JSON text frames (SPEC.md "Control messages"; mirrors
+// protocol/mien_protocol/control.py): Hello, Roster and Error. Decoding checks the shape
+// strictly, names the offending field, and ignores unknown keys.
+//   {type: "hello", version, token, claims: [{avatar_id, owner_token}]}
+//   {type: "roster", version, room, members: [{slot, avatar_id, assets: {name: url}}],
+//    driven: [slot], expression_library}
+//   {type: "error", code, reason}
+import { CloseCode, LocalProtocolError, RemoteProtocolError } from "./errors.js";
+import { MAX_AVATAR_ID_LENGTH, MAX_SLOTS } from "./wire.js";
+
+export const MAX_CONTROL_SIZE = 65536;
+export const MAX_STRING_LENGTH = 4096;
+
+class Obj {
+  constructor(obj, where) {
+    if (obj === null || typeof obj !== "object" || Array.isArray(obj)) {
+      throw new RemoteProtocolError(`${where}: expected a JSON object`);
+    }
+    this.obj = obj;
+    this.where = where;
+  }
+  get(key) {
+    if (!Object.hasOwn(this.obj, key)) {
+      throw new RemoteProtocolError(`${this.where}: missing field '${key}'`);
+    }
+    return this.obj[key];
+  }
+  integer(key, lo, hi) {
+    const v = this.get(key);
+    if (!Number.isInteger(v) || v < lo || v > hi) {
+      throw new RemoteProtocolError(`${this.where}: field '${key}' must be an integer in ${lo}..${hi}`);
+    }
+    return v;
+  }
+  string(key, limit = MAX_STRING_LENGTH, empty = true) {
+    const v = this.get(key);
+    if (typeof v !== "string" || [...v].length > limit || (!empty && !v)) {
+      throw new RemoteProtocolError(
+        `${this.where}: field '${key}' must be a string of at most ${limit} characters` +
+        (empty ? "" : ", not empty"));
+    }
+    return v;
+  }
+  array(key, limit) {
+    const v = this.get(key);
+    if (!Array.isArray(v) || v.length > limit) {
+      throw new RemoteProtocolError(
+        `${this.where}: field '${key}' must be a list of at most ${limit} items`);
+    }
+    return v;
+  }
+  avatarId(key) {
+    const v = this.string(key, MAX_AVATAR_ID_LENGTH, false);
+    if (![...v].every((ch) => ch >= "!" && ch <= "~")) {
+      throw new RemoteProtocolError(`${this.where}: field '${key}' must be printable ASCII`);
+    }
+    return v;
+  }
+}
+
+function hello(o) {
+  const claims = o.array("claims", MAX_SLOTS).map((item, i) => {
+    const c = new Obj(item, `hello.claims[${i}]`);
+    return { avatar_id: c.avatarId("avatar_id"), owner_token: c.string("owner_token") };
+  });
+  return { type: "hello", version: o.integer("version", 0, 0xffff), token: o.string("token"), claims };
+}
+
+function roster(o) {
+  const seen = new Set();
+  const members = o.array("members", MAX_SLOTS).map((item, i) => {
+    const m = new Obj(item, `roster.members[${i}]`);
+    const slot = m.integer("slot", 0, MAX_SLOTS - 1);
+    if (seen.has(slot)) throw new RemoteProtocolError(`roster.members[${i}]: slot ${slot} listed twice`);
+    seen.add(slot);
+    const assets = m.get("assets");
+    if (assets === null || typeof assets !== "object" || Array.isArray(assets) ||
+        !Object.values(assets).every((v) => typeof v === "string" && v.length <= MAX_STRING_LENGTH)) {
+      throw new RemoteProtocolError(
+        `roster.members[${i}]: field 'assets' must map names to URL strings`);
+    }
+    return { slot, avatar_id: m.avatarId("avatar_id"), assets: { ...assets } };
+  });
+  const driven = o.array("driven", MAX_SLOTS).map((s) => {
+    if (!Number.isInteger(s) || !seen.has(s)) {
+      throw new RemoteProtocolError(`roster: driven slot ${JSON.stringify(s)} is not a member's slot`);
+    }
+    return s;
+  });
+  return {
+    type: "roster",
+    version: o.integer("version", 0, 0xffff),
+    room: o.string("room", 256),
+    members,
+    driven,
+    expression_library: o.string("expression_library", 256),
+  };
+}
+
+/** The control message in one websocket text frame. */
+export function decodeControl(text) {
+  const size = new TextEncoder().encode(text).length;
+  if (size > MAX_CONTROL_SIZE) {
+    throw new RemoteProtocolError(
+      `control message of ${size} bytes exceeds ${MAX_CONTROL_SIZE}`, CloseCode.MESSAGE_TOO_BIG);
+  }
+  let obj;
+  try {
+    obj = JSON.parse(text);
+  } catch (e) {
+    throw new RemoteProtocolError(`control message is not valid JSON: ${e.message}`);
+  }
+  if (obj === null || typeof obj !== "object" || Array.isArray(obj)) {
+    throw new RemoteProtocolError("control message is not a JSON object");
+  }
+  const kind = obj.type;
+  if (kind === "hello") return hello(new Obj(obj, "hello"));
+  if (kind === "roster") return roster(new Obj(obj, "roster"));
+  if (kind === "error") {
+    const o = new Obj(obj, "error");
+    return { type: "error", code: o.integer("code", 1000, 4999), reason: o.string("reason", 123) };
+  }
+  if (kind === undefined) throw new RemoteProtocolError("control message has no 'type'");
+  throw new RemoteProtocolError(`unknown control message type ${JSON.stringify(kind)}`);
+}
+
+/** The JSON text of a control message (compact, keys in a fixed order). */
+export function encodeControl(msg) {
+  let obj;
+  if (msg.type === "hello") {
+    obj = {
+      type: "hello", version: msg.version, token: msg.token,
+      claims: (msg.claims ?? []).map((c) => ({ avatar_id: c.avatar_id, owner_token: c.owner_token })),
+    };
+  } else if (msg.type === "roster") {
+    obj = {
+      type: "roster", version: msg.version, room: msg.room,
+      members: msg.members.map((m) => ({ slot: m.slot, avatar_id: m.avatar_id, assets: m.assets })),
+      driven: msg.driven ?? [], expression_library: msg.expression_library ?? "",
+    };
+  } else if (msg.type === "error") {
+    obj = { type: "error", code: msg.code, reason: msg.reason };
+  } else {
+    throw new LocalProtocolError(`not a control message: ${msg?.type}`);
+  }
+  const text = JSON.stringify(obj);
+  try {
+    decodeControl(text);
+  } catch (e) {
+    throw new LocalProtocolError(`cannot encode ${msg.type}: ${e.message}`);
+  }
+  return text;
+}

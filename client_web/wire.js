@@ -1,0 +1,337 @@
+// The binary building blocks shared by every message (SPEC.md "Building blocks"; mirrors
+// protocol/mien_protocol/wire.py): a bounds-checked Reader, LEB128 varints, slots, avatar
+// ids, and the field mask with its payload. Readers trust nothing and throw
+// RemoteProtocolError naming the problem ("truncated ..." when bytes run out).
+//
+// Fields are plain objects whose keys are all optional (absent = not present):
+// {expressions: [[id, weight]], eyes: [l, r], gaze: [x, y], gaze_speed, head: [y, p, r],
+// wrinkle} — the same shape as protocol/vectors.
+import { LocalProtocolError, RemoteProtocolError } from "./errors.js";
+import {
+  angleCode, EYELID_SCALE, eyelidCode, expressionCodes, GAZE_SCALE, gazeCode,
+  SPEED_SCALE, speedCode, WEIGHT_SCALE, wrinkleCode,
+} from "./quant.js";
+
+export const MAX_SLOTS = 128;
+export const MAX_AVATAR_ID_LENGTH = 64;
+export const EXPR_FORM = 0x03;
+export const EXPR_COUNTED = 0x03;
+export const EYES = 0x04;
+export const GAZE = 0x08;
+export const GAZE_SPEED = 0x10;
+export const HEAD = 0x20;
+export const WRINKLE = 0x40;
+export const RESERVED = 0x80;
+export const REPEAT_MASK = 0x80;
+export const MAXU32 = 0xffffffff;
+
+const toI8 = (b) => (b > 127 ? b - 256 : b);
+const hex2 = (n) => n.toString(16).padStart(2, "0");
+
+export class Reader {
+  constructor(data) {
+    this.data = data instanceof Uint8Array ? data : new Uint8Array(data);
+    this.pos = 0;
+  }
+
+  u8(what) {
+    if (this.pos >= this.data.length) {
+      throw new RemoteProtocolError(`truncated message: expected ${what}`);
+    }
+    return this.data[this.pos++];
+  }
+
+  take(n, what) {
+    const end = this.pos + n;
+    if (end > this.data.length) {
+      throw new RemoteProtocolError(`truncated message: expected ${what}`);
+    }
+    const chunk = this.data.subarray(this.pos, end);
+    this.pos = end;
+    return chunk;
+  }
+
+  u16(what) {
+    const b = this.take(2, what);
+    return b[0] | (b[1] << 8);
+  }
+
+  u32(what) {
+    const b = this.take(4, what);
+    return (b[0] | (b[1] << 8) | (b[2] << 16)) + b[3] * 0x1000000;
+  }
+
+  /** An unsigned LEB128 varint of at most 32 bits, in its shortest form. */
+  varint(what) {
+    let value = 0;
+    let scale = 1;
+    for (let i = 0; i < 5; i++) {
+      const b = this.u8(what);
+      value += (b & 0x7f) * scale;
+      if (!(b & 0x80)) {
+        if (b === 0 && i > 0) throw new RemoteProtocolError(`non-canonical varint for ${what}`);
+        if (value > MAXU32) break;
+        return value;
+      }
+      scale *= 128;
+    }
+    throw new RemoteProtocolError(`varint for ${what} exceeds 32 bits`);
+  }
+
+  count(what, limit) {
+    const n = this.u8(what);
+    if (n > limit) throw new RemoteProtocolError(`${what} ${n} beyond the limit of ${limit}`);
+    return n;
+  }
+
+  /** A u8 slot below MAX_SLOTS and above `after` (lists ascend). */
+  slot(what, after) {
+    const s = this.u8(what);
+    if (s >= MAX_SLOTS) {
+      throw new RemoteProtocolError(`${what} ${s} beyond the limit of ${MAX_SLOTS - 1}`);
+    }
+    if (s <= after) {
+      throw new RemoteProtocolError(`${what}s not ascending: slot ${s} after slot ${after}`);
+    }
+    return s;
+  }
+
+  end() {
+    const extra = this.data.length - this.pos;
+    if (extra) throw new RemoteProtocolError(`${extra} trailing byte(s) after the message`);
+  }
+}
+
+/** A growable byte buffer with the few writes the encoders need. */
+export class Writer {
+  constructor() {
+    this.bytes = [];
+  }
+  u8(b) {
+    this.bytes.push(b & 0xff);
+  }
+  i8(v) {
+    this.bytes.push(v & 0xff);
+  }
+  u16(v) {
+    this.bytes.push(v & 0xff, (v >>> 8) & 0xff);
+  }
+  u32(v) {
+    this.bytes.push(v & 0xff, (v >>> 8) & 0xff, (v >>> 16) & 0xff, (v >>> 24) & 0xff);
+  }
+  varint(value) {
+    while (value > 0x7f) {
+      this.bytes.push((value % 128) | 0x80);
+      value = Math.floor(value / 128);
+    }
+    this.bytes.push(value);
+  }
+  raw(arr) {
+    for (const b of arr) this.bytes.push(b);
+  }
+  result() {
+    return Uint8Array.from(this.bytes);
+  }
+}
+
+export function checkU32(value, what) {
+  if (!Number.isInteger(value) || value < 0 || value > MAXU32) {
+    throw new LocalProtocolError(`${what} ${value} is not in 0..${MAXU32}`);
+  }
+}
+
+export function checkSlot(slot) {
+  if (!Number.isInteger(slot) || slot < 0 || slot >= MAX_SLOTS) {
+    throw new LocalProtocolError(`slot ${slot} is not in 0..${MAX_SLOTS - 1}`);
+  }
+}
+
+function validAvatarId(raw) {
+  return raw.length >= 1 && raw.length <= MAX_AVATAR_ID_LENGTH &&
+    raw.every((b) => b >= 0x21 && b <= 0x7e);
+}
+
+function asciiBytes(text) {
+  const out = [];
+  for (let i = 0; i < text.length; i++) out.push(text.charCodeAt(i));
+  return out;
+}
+
+export function writeJoin(w, join) {
+  checkSlot(join.slot);
+  const raw = typeof join.avatar_id === "string" ? asciiBytes(join.avatar_id) : [];
+  if (!validAvatarId(raw)) {
+    throw new LocalProtocolError(
+      `avatar id ${JSON.stringify(join.avatar_id)} is not 1..${MAX_AVATAR_ID_LENGTH} printable ASCII`);
+  }
+  w.u8(join.slot);
+  w.u8(raw.length);
+  w.raw(raw);
+}
+
+export function readJoins(r, what) {
+  const n = r.count(`${what} count`, MAX_SLOTS);
+  const joins = [];
+  let prev = -1;
+  for (let i = 0; i < n; i++) {
+    prev = r.slot(`${what} slot`, prev);
+    const length = r.u8("avatar id length");
+    const raw = r.take(length, "avatar id");
+    if (!validAvatarId(Array.from(raw))) {
+      throw new RemoteProtocolError(
+        `avatar id of ${length} bytes is not 1..${MAX_AVATAR_ID_LENGTH} printable ASCII`);
+    }
+    joins.push({ slot: prev, avatar_id: String.fromCharCode(...raw) });
+  }
+  return joins;
+}
+
+/** [mask, payload bytes] of fields `f` (values are quantised here). */
+export function encodeFields(f) {
+  let mask = 0;
+  const w = new Writer();
+  if (f.expressions != null) {
+    const pairs = expressionCodes(f.expressions);
+    const n = pairs.length;
+    if (n === 1 || n === 2) {
+      mask = n;
+    } else {
+      mask = EXPR_COUNTED;
+      w.u8(n);
+    }
+    for (const [eid, q] of pairs) {
+      w.u8(eid);
+      w.u8(q);
+    }
+  }
+  if (f.eyes != null) {
+    mask |= EYES;
+    w.u8(eyelidCode(f.eyes[0]) | (eyelidCode(f.eyes[1]) << 4));
+  }
+  if (f.gaze != null) {
+    mask |= GAZE;
+    w.i8(gazeCode(f.gaze[0]));
+    w.i8(gazeCode(f.gaze[1]));
+  }
+  if (f.gaze_speed != null) {
+    mask |= GAZE_SPEED;
+    w.u8(speedCode(f.gaze_speed));
+  }
+  if (f.head != null) {
+    mask |= HEAD;
+    for (const a of f.head.slice(0, 3)) w.i8(angleCode(a));
+  }
+  if (f.wrinkle != null) {
+    mask |= WRINKLE;
+    w.u8(wrinkleCode(f.wrinkle));
+  }
+  return [mask, w.bytes];
+}
+
+export function readFields(r, mask) {
+  if (mask & RESERVED) {
+    throw new RemoteProtocolError(`reserved field-mask bit set in mask 0x${hex2(mask)}`);
+  }
+  if (mask === 0) throw new RemoteProtocolError("empty field mask: an entry must carry a field");
+  const f = {};
+  const form = mask & EXPR_FORM;
+  if (form) {
+    let n = form;
+    if (form === EXPR_COUNTED) {
+      n = r.u8("expression count");
+      if (n === 1 || n === 2) {
+        throw new RemoteProtocolError(
+          `non-canonical expression count ${n}: use the short form in the mask`);
+      }
+    }
+    const pairs = [];
+    let prev = -1;
+    for (let i = 0; i < n; i++) {
+      const eid = r.u8("expression id");
+      const q = r.u8("expression weight");
+      if (eid === prev) throw new RemoteProtocolError(`duplicate expression id ${eid}`);
+      if (eid < prev) {
+        throw new RemoteProtocolError(`expression ids out of order: ${eid} after ${prev}`);
+      }
+      if (q === 0) {
+        throw new RemoteProtocolError(`zero weight for expression id ${eid}: omit the id`);
+      }
+      pairs.push([eid, q / WEIGHT_SCALE]);
+      prev = eid;
+    }
+    f.expressions = pairs;
+  }
+  if (mask & EYES) {
+    const b = r.u8("eyelids");
+    f.eyes = [(b & 0x0f) / EYELID_SCALE, (b >> 4) / EYELID_SCALE];
+  }
+  if (mask & GAZE) {
+    const [gx, gy] = Array.from(r.take(2, "gaze"), toI8);
+    if (gx === -128 || gy === -128) {
+      throw new RemoteProtocolError("gaze value -128 out of range -127..127");
+    }
+    f.gaze = [gx / GAZE_SCALE, gy / GAZE_SCALE];
+  }
+  if (mask & GAZE_SPEED) f.gaze_speed = r.u8("gaze speed") / SPEED_SCALE;
+  if (mask & HEAD) {
+    const h = Array.from(r.take(3, "head pose"), toI8);
+    if (h.includes(-128)) throw new RemoteProtocolError("head angle -128 out of range -127..127");
+    f.head = h;
+  }
+  if (mask & WRINKLE) f.wrinkle = r.u8("wrinkle") / WEIGHT_SCALE;
+  return f;
+}
+
+/** Entries by ascending slot; an entry whose mask equals the previous one's sets
+ * REPEAT_MASK in its slot byte instead of repeating the mask. */
+export function writeEntries(w, entries) {
+  const sorted = [...entries].sort((a, b) => a.slot - b.slot);
+  let prevSlot = -1;
+  let prevMask = -1;
+  for (const e of sorted) {
+    checkSlot(e.slot);
+    if (e.slot === prevSlot) {
+      throw new LocalProtocolError(`slot ${e.slot} has two entries in one message`);
+    }
+    const [mask, payload] = encodeFields(e.fields);
+    if (mask === 0) throw new LocalProtocolError(`entry for slot ${e.slot} has no fields`);
+    if (mask === prevMask) {
+      w.u8(e.slot | REPEAT_MASK);
+    } else {
+      w.u8(e.slot);
+      w.u8(mask);
+    }
+    w.raw(payload);
+    prevSlot = e.slot;
+    prevMask = mask;
+  }
+}
+
+export function readEntries(r, n) {
+  const entries = [];
+  let prevSlot = -1;
+  let prevMask = -1;
+  for (let i = 0; i < n; i++) {
+    const b = r.u8("entry slot");
+    const slot = b & ~REPEAT_MASK;
+    if (slot <= prevSlot) {
+      throw new RemoteProtocolError(`entry slots not ascending: slot ${slot} after ${prevSlot}`);
+    }
+    let mask;
+    if (b & REPEAT_MASK) {
+      if (prevMask < 0) throw new RemoteProtocolError("repeat-mask flag on the first entry");
+      mask = prevMask;
+    } else {
+      mask = r.u8("field mask");
+      if (mask === prevMask) {
+        throw new RemoteProtocolError(
+          `non-canonical entry: mask 0x${hex2(mask)} repeats the previous entry's` +
+          " (set the repeat flag instead)");
+      }
+    }
+    entries.push({ slot, fields: readFields(r, mask) });
+    prevSlot = slot;
+    prevMask = mask;
+  }
+  return entries;
+}
