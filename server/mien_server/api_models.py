@@ -1,0 +1,115 @@
+"""The REST API's request and response bodies (pydantic). These are the wire shapes that
+OpenAPI publishes; the table models live in ``store.tables`` and never leave the store."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+NAME = Field(min_length=1, max_length=64)
+EXPRESSION_NAME = r"^[a-z][a-z0-9_-]{0,31}$"
+
+
+class ErrorDetail(BaseModel):
+    code: str = Field(description="stable machine code, e.g. 'bad_image', 'not_found'")
+    message: str = Field(description="what is wrong, for people")
+
+
+class ErrorResponse(BaseModel):
+    error: ErrorDetail
+
+
+class Health(BaseModel):
+    ok: bool
+
+
+class Avatar(BaseModel):
+    id: str
+    name: str
+    created: datetime
+    texture_size: tuple[int, int] = Field(description="width, height of texture and masks")
+    assets: dict[str, str] = Field(
+        description="bundle file name -> content-addressed URL path (/assets/<sha256>)"
+    )
+    source: dict[str, Any] = Field(default_factory=dict, description="how the fit was made")
+
+
+class AvatarCreated(Avatar):
+    owner_token: str = Field(
+        description="drives and edits this avatar; shown once, only its digest is kept"
+    )
+
+
+class AvatarList(BaseModel):
+    avatars: list[Avatar]
+
+
+class ExpressionIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(pattern=EXPRESSION_NAME, description="new expression's name")
+    cues: dict[str, float] = Field(description="existing cue name -> amount (-2..2)", max_length=64)
+    swell: float = Field(default=0.0, ge=0.0, le=2.0, description="cheek swell (0..2)")
+    wrinkle: float = Field(default=0.0, ge=0.0, le=1.0, description="wrinkle weight (0..1)")
+
+
+class Library(BaseModel):
+    version: str = Field(description="content hash of the library in force")
+    names: list[str] = Field(description="expression names in id order")
+    custom: list[str] = Field(description="the user-defined expressions among them")
+    library: dict[str, Any] = Field(description="the library JSON (expressions.json format)")
+
+
+class RoomIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = NAME
+    max_members: int | None = Field(default=None, ge=1, le=255)
+
+
+class Room(BaseModel):
+    id: str
+    name: str
+    max_members: int
+    library_version: str
+    created: datetime
+
+
+class RoomCreated(Room):
+    room_key: str = Field(description="mints join tokens (header X-Room-Key); shown once")
+    invite_token: str = Field(description="lets anyone mint a join token for their avatars")
+    invite_url: str = Field(description="the web client's link: /#room=<id>&invite=<token>")
+
+
+class Invite(BaseModel):
+    invite_token: str
+    invite_url: str
+    expires: int = Field(description="Unix time the invite stops working")
+
+
+class AvatarClaim(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    id: str = Field(min_length=1, max_length=64)
+    owner_token: str = Field(min_length=1, max_length=256)
+
+
+class TokenRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    avatars: list[AvatarClaim] = Field(
+        default_factory=list, max_length=255, description="avatars the holder will drive"
+    )
+    ttl_s: int | None = Field(default=None, ge=1, description="lifetime, capped by the server")
+    invite: str | None = Field(
+        default=None, max_length=2048, description="an invite token instead of X-Room-Key"
+    )
+
+
+class JoinToken(BaseModel):
+    token: str = Field(description="signed join token for the websocket")
+    room: str
+    avatars: list[str]
+    expires: int = Field(description="Unix time the token stops working")

@@ -1,0 +1,80 @@
+"""The store's tables (SQLAlchemy 2 declarative). Avatars own named files; a file's bytes
+live once in ``blobs`` under their SHA-256 (content-addressed, shared between avatars),
+and ``avatar_files`` links the two. Rooms keep only a digest of their key; avatars only a
+digest of their owner token. ``expressions`` holds the server-wide user-defined
+expressions, appended to the shipped library in id order. The schema itself is created by
+the Alembic migrations beside this module; keep the two in step."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    LargeBinary,
+    String,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class AvatarRow(Base):
+    __tablename__ = "avatars"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    name: Mapped[str] = mapped_column(String(64))
+    owner_digest: Mapped[str] = mapped_column(String(64))
+    created: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    texture_w: Mapped[int] = mapped_column(Integer)
+    texture_h: Mapped[int] = mapped_column(Integer)
+    uvset: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # avatar.json without its 'files' map (that is derived from avatar_files)
+    meta: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class BlobRow(Base):
+    __tablename__ = "blobs"
+
+    sha256: Mapped[str] = mapped_column(String(64), primary_key=True)
+    media_type: Mapped[str] = mapped_column(String(64))
+    size: Mapped[int] = mapped_column(Integer)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class AvatarFileRow(Base):
+    __tablename__ = "avatar_files"
+
+    avatar_id: Mapped[str] = mapped_column(
+        String(32), ForeignKey("avatars.id", ondelete="CASCADE"), primary_key=True
+    )
+    name: Mapped[str] = mapped_column(String(32), primary_key=True)
+    sha256: Mapped[str] = mapped_column(String(64), ForeignKey("blobs.sha256"), index=True)
+
+
+class RoomRow(Base):
+    __tablename__ = "rooms"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    name: Mapped[str] = mapped_column(String(64))
+    key_digest: Mapped[str] = mapped_column(String(64))
+    max_members: Mapped[int] = mapped_column(Integer)
+    created: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+
+
+class ExpressionRow(Base):
+    __tablename__ = "expressions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    name: Mapped[str] = mapped_column(String(32), unique=True)
+    cues: Mapped[dict[str, float]] = mapped_column(JSON)
+    swell: Mapped[float] = mapped_column(Float)
+    wrinkle: Mapped[float] = mapped_column(Float)
+    created: Mapped[datetime] = mapped_column(DateTime(timezone=True))
