@@ -161,7 +161,7 @@ def fit_uvs(
     for strip in upper:
         uvs = uvs.shift_strip(strip, [-float(d[0]), 0.0], mesh)
     upper_idx = sorted(int(v) for s in upper for v in mesh.strips[s])
-    return uvs.nudge(upper_idx, [0.0, -float(d[1])])
+    return uvs.nudge(upper_idx, [0.0, -float(d[1])]).clamped()
 
 
 def border_colour(im: Image.Image) -> tuple[int, int, int]:

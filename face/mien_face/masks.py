@@ -125,11 +125,11 @@ def synth_eyes_closed(texture: Image.Image, pupils_px: F64, ipd_px: float) -> Im
             col = c_top * (1 - t) + c_bot * t
             # Lash line along the lower third, darkest at the middle of the eye.
             lash_y = cy + 0.35 * half
-            lash = np.exp(-(((ys - lash_y) / max(0.05 * ipd_px * 0.35, 0.8)) ** 2))
-            col *= (1 - 0.55 * lash * (1 - dx * dx) ** 0.5)[:, None]
+            lash = np.exp(-(((ys - lash_y) / max(0.012 * ipd_px, 0.8)) ** 2))
+            col *= (1 - 0.6 * lash * (1 - dx * dx) ** 0.35)[:, None]
             # A faint crease above.
             crease = np.exp(-(((ys - (cy - 0.55 * half)) / max(0.02 * ipd_px, 0.8)) ** 2))
-            col *= (1 - 0.12 * crease * (1 - dx * dx))[:, None]
+            col *= (1 - 0.05 * crease * (1 - dx * dx))[:, None]
             patch[top : bot + 1, x] = col
         out = out * (1 - cover[..., None]) + patch * cover[..., None]
     return Image.fromarray(np.clip(out + 0.5, 0, 255).astype(np.uint8), "RGB")

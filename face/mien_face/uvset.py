@@ -43,7 +43,14 @@ class UVSet:
         )
 
     def _with(self, uv: F64, step: dict[str, Any]) -> UVSet:
-        return replace(self, uv=np.clip(uv, 0.0, 1.0), steps=(*self.steps, step))
+        return replace(self, uv=uv, steps=(*self.steps, step))
+
+    def clamped(self) -> UVSet:
+        """Keep every coordinate on the texture (0..1), after a series of adjustments
+        that may pass the edge on the way."""
+        if ((self.uv >= 0) & (self.uv <= 1)).all():
+            return self
+        return self._with(np.clip(self.uv, 0.0, 1.0), {"op": "clamp"})
 
     def shift_all(self, by: Sequence[float]) -> UVSet:
         """Step 1: move every texture coordinate by (du, dv)."""

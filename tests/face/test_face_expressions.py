@@ -1,0 +1,149 @@
+"""The expression library: table 3.1's motion cues per feature group, each expression
+moving only its groups, the right way, scaled by the face; blending and user-defined
+combinations; clear errors."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+from mien_face.errors import ExpressionError
+from mien_face.expressions import BUILTIN, default_library, from_dict
+from mien_face.mesh import default_mesh
+from mien_protocol.data import face_dir
+
+# The groups each expression may move (METHOD.txt table 3.1).
+EXPECTED_GROUPS = {
+    "neutral": set(),
+    "melancholy": {"mouth_corner", "brow_inner", "brow_middle"},
+    "surprise": {"brow_inner", "brow_middle", "brow_outer", "upper_lid", "lower_lid"},
+    "fear": {"brow_inner", "brow_middle", "upper_lid", "lower_lid", "mouth_corner", "lower_lip"},
+    "happy": {"mouth_corner", "brow_outer", "upper_lid", "lower_lid"},
+    "disgust": {"upper_lip", "upper_lid", "lower_lid", "brow_inner", "brow_middle", "brow_outer"},
+    "anger": {"brow_inner", "brow_middle", "brow_outer", "upper_lip", "lower_lip"},
+    "cunning": {"upper_lid", "lower_lid", "mouth_corner"},
+}
+
+
+def members(groups: set[str]) -> set[int]:
+    m = default_mesh()
+    out: set[int] = set()
+    for g in groups:
+        for name in (g, f"{g}_L", f"{g}_R"):
+            if name in m.groups:
+                out |= set(m.groups[name][0].tolist())
+    return out
+
+
+def test_library_holds_the_eight_expressions_in_wire_order() -> None:
+    lib = default_library()
+    assert lib.names[:8] == BUILTIN
+    assert [lib.id_of(n) for n in BUILTIN] == list(range(8))
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_each_expression_moves_only_its_feature_groups(name: str) -> None:
+    lib = default_library()
+    d = lib.displacement[lib.id_of(name)]
+    moved = set(np.flatnonzero(np.abs(d).sum(axis=1) > 1e-12).tolist())
+    allowed = members(EXPECTED_GROUPS[name])
+    assert moved <= allowed, f"{name} moves vertices outside its groups: {moved - allowed}"
+    if name != "neutral":
+        assert moved, f"{name} moves nothing"
+
+
+def _visual_up(name: str, vertex: str) -> float:
+    """How far the feature at a control point is seen to move up (IPD units)."""
+    lib, m = default_library(), default_mesh()
+    return float(lib.displacement[lib.id_of(name), m.control_points[vertex], 1])
+
+
+def test_cues_move_features_the_way_table_3_1_says() -> None:
+    for side in "LR":
+        assert _visual_up("happy", f"mouth_corner_{side}") > 0.05
+        assert _visual_up("melancholy", f"mouth_corner_{side}") < -0.05
+        assert _visual_up("melancholy", f"brow_inner_{side}") > 0.05
+        assert _visual_up("surprise", f"brow_middle_{side}") > 0.05
+        assert _visual_up("surprise", f"upper_lid_{side}") > 0.02
+        assert _visual_up("anger", f"brow_inner_{side}") < -0.05
+        assert _visual_up("anger", f"brow_outer_{side}") > 0.02
+        assert _visual_up("cunning", f"upper_lid_{side}") < -0.05
+        assert _visual_up("disgust", "upper_lip") > 0.03
+    lib = default_library()
+    assert lib.swell[lib.id_of("happy")] > 0, "a smile swells the cheeks"
+    assert (lib.swell[[lib.id_of(n) for n in BUILTIN if n != "happy"]] == 0).all()
+
+
+def test_expressions_are_mirror_symmetric() -> None:
+    lib, m = default_library(), default_mesh()
+    for name in BUILTIN:
+        d = lib.displacement[lib.id_of(name)]
+        for cp in ("brow_inner", "brow_outer", "mouth_corner", "upper_lid"):
+            left, right = d[m.control_points[f"{cp}_L"]], d[m.control_points[f"{cp}_R"]]
+            assert left[0] == pytest.approx(-right[0]) and left[1] == pytest.approx(right[1])
+
+
+def test_user_defined_expression_is_a_combination_of_cues() -> None:
+    lib = default_library()
+    smirk = lib.with_expression("smirk", {"mouth_corners_raise": 0.5, "brows_outer_raise": 1.0})
+    assert smirk.names[-1] == "smirk" and smirk.count == 9
+    raw = json.loads((face_dir() / "expressions.json").read_text())
+    cues = from_dict(
+        {
+            **raw,
+            "expressions": [
+                *raw["expressions"],
+                {"id": 8, "name": "a", "cues": {"mouth_corners_raise": 1.0}},
+            ],
+        }
+    )
+    half = (
+        smirk.displacement[8]
+        - 1.0
+        * (
+            from_dict(
+                {
+                    **raw,
+                    "expressions": [
+                        *raw["expressions"],
+                        {"id": 8, "name": "b", "cues": {"brows_outer_raise": 1.0}},
+                    ],
+                }
+            ).displacement[8]
+        )
+    )
+    np.testing.assert_allclose(half, 0.5 * cues.displacement[8])
+    assert smirk.version != lib.version
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("Smirk!", {"brows_raise": 1.0}), "must be 1-32"),
+        (("happy", {"brows_raise": 1.0}), "already exists"),
+        (("grin", {"teeth": 1.0}), "unknown cue 'teeth'"),
+        (("grin", {"brows_raise": float("nan")}), "must be a number"),
+        (("grin", {"brows_raise": 5.0}), "within -2.0..2.0"),
+    ],
+)
+def test_bad_user_expressions_are_refused(args: tuple[str, dict[str, float]], message: str) -> None:
+    with pytest.raises(ExpressionError, match=message):
+        default_library().with_expression(*args)
+
+
+def test_unknown_expression_and_bad_weight() -> None:
+    lib = default_library()
+    with pytest.raises(ExpressionError, match="unknown expression 'joy'.*known: neutral"):
+        lib.weights({"joy": 1.0})
+    with pytest.raises(ExpressionError, match="within 0..1"):
+        lib.weights({"happy": 1.5})
+
+
+def test_library_with_an_unknown_group_is_refused() -> None:
+    raw = json.loads((face_dir() / "expressions.json").read_text())
+    bad = copy.deepcopy(raw)
+    bad["cues"]["brows_raise"]["ear_*"] = [0.0, 0.1]
+    with pytest.raises(ExpressionError, match="unknown feature group 'ear_L'"):
+        from_dict(bad)
