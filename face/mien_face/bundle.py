@@ -34,7 +34,12 @@ from mien_face.uvset import UVSet
 FORMAT = "mien-avatar"
 VERSION = 1
 IMAGE_FILES = (
-    "texture.png", "closed.png", "pupil.png", "eyeball.png", "pupil_mask.png", "hole_mask.png"
+    "texture.png",
+    "closed.png",
+    "pupil.png",
+    "eyeball.png",
+    "pupil_mask.png",
+    "hole_mask.png",
 )
 OPTIONAL_FILES = ("wrinkles.png",)
 
@@ -122,8 +127,15 @@ class Bundle:
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             raise BundleError(f"avatar.json is not a {FORMAT!r} document")
         uvset = UVSet.from_json(uv_raw, mesh)
-        modes = {"texture.png": "RGBA", "closed.png": "RGB", "pupil.png": "RGBA", "eyeball.png": "RGB",
-                 "pupil_mask.png": "L", "hole_mask.png": "L", "wrinkles.png": "RGBA"}
+        modes = {
+            "texture.png": "RGBA",
+            "closed.png": "RGB",
+            "pupil.png": "RGBA",
+            "eyeball.png": "RGB",
+            "pupil_mask.png": "L",
+            "hole_mask.png": "L",
+            "wrinkles.png": "RGBA",
+        }
         ims: dict[str, Image.Image] = {}
         for name in (*IMAGE_FILES, *OPTIONAL_FILES):
             if name in files:
@@ -189,8 +201,12 @@ def make_bundle(
                 f"nose ({nose_px[0]:g}, {nose_px[1]:g}) lies outside the {w}×{h} photo",
                 code="bad_nose",
             )
-    for im, what in ((eyes_closed, "eyes-closed photo"), (pupil_mask, "pupil mask"),
-                     (hole_mask, "hole mask"), (wrinkles, "wrinkle image")):
+    for im, what in (
+        (eyes_closed, "eyes-closed photo"),
+        (pupil_mask, "pupil mask"),
+        (hole_mask, "hole mask"),
+        (wrinkles, "wrinkle image"),
+    ):
         if im is not None:
             check_same_size(im, photo, what)
     placement = place(pupils_px, mesh, nose_px=nose_px, scale_by=scale_by)
@@ -201,10 +217,16 @@ def make_bundle(
     pupils_tex = uvset.pupils_uv * np.array([tw, th])
     ipd_px = float(uvset.ipd_uv[0] * tw)
     size = (tw, th)
-    hole = (placement.warp(hole_mask.convert("L")) if hole_mask is not None
-            else masks.synth_hole_mask(size, pupils_tex, ipd_px))
-    pmask = (placement.warp(pupil_mask.convert("L")) if pupil_mask is not None
-             else masks.synth_pupil_mask(size, pupils_tex, ipd_px))
+    hole = (
+        placement.warp(hole_mask.convert("L"))
+        if hole_mask is not None
+        else masks.synth_hole_mask(size, pupils_tex, ipd_px)
+    )
+    pmask = (
+        placement.warp(pupil_mask.convert("L"))
+        if pupil_mask is not None
+        else masks.synth_pupil_mask(size, pupils_tex, ipd_px)
+    )
     if eyes_closed is not None:
         closed = placement.warp(eyes_closed.convert("RGB"), fill)
     else:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 
@@ -34,8 +35,20 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _join_negative_values(argv: Sequence[str]) -> list[str]:
+    """Let ``--gaze -1,0`` mean ``--gaze=-1,0``: argparse takes a value that starts with
+    '-' and is not a plain number for an option."""
+    out: list[str] = []
+    for token in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and re.match(r"^-[\d.]", token):
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    args = parser().parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         return int(args.func(args))
     except (FaceError, CommandError) as e:

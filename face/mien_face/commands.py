@@ -19,13 +19,25 @@ def register(sub: Any) -> None:
 
     fit = sub.add_parser("fit", help="fit a photo to the mesh and write an avatar bundle")
     fit.add_argument("photo", type=Path, help="PNG or JPEG portrait")
-    fit.add_argument("--pupils", required=True, metavar="X1,Y1,X2,Y2",
-                     help="pupil centres in photo pixels, either order")
+    fit.add_argument(
+        "--pupils",
+        required=True,
+        metavar="X1,Y1,X2,Y2",
+        help="pupil centres in photo pixels, either order",
+    )
     fit.add_argument("--nose", metavar="X,Y", help="nose tip in photo pixels")
-    fit.add_argument("--scale-by", choices=("ipd", "nose"), default="ipd",
-                     help="scale by interpupillary distance (default) or eye-line-to-nose-tip")
-    fit.add_argument("--eyes-closed", type=Path, metavar="PHOTO2",
-                     help="the same framing with eyes closed (else synthesised)")
+    fit.add_argument(
+        "--scale-by",
+        choices=("ipd", "nose"),
+        default="ipd",
+        help="scale by interpupillary distance (default) or eye-line-to-nose-tip",
+    )
+    fit.add_argument(
+        "--eyes-closed",
+        type=Path,
+        metavar="PHOTO2",
+        help="the same framing with eyes closed (else synthesised)",
+    )
     fit.add_argument("--pupil-mask", type=Path, metavar="PNG", help="white over the irises")
     fit.add_argument("--hole-mask", type=Path, metavar="PNG", help="white over the eyeballs")
     fit.add_argument("--wrinkles", type=Path, metavar="PNG", help="skin-fold image (RGBA)")
@@ -36,16 +48,26 @@ def register(sub: Any) -> None:
 
     render = sub.add_parser("render", help="render an avatar bundle in a settled state")
     render.add_argument("avatar", type=Path, metavar="AVATAR_DIR")
-    render.add_argument("--expression", action="append", default=[], metavar="NAME[=WEIGHT]",
-                        help="an expression and its weight 0..1 (repeat to blend)")
+    render.add_argument(
+        "--expression",
+        action="append",
+        default=[],
+        metavar="NAME[=WEIGHT]",
+        help="an expression and its weight 0..1 (repeat to blend)",
+    )
     render.add_argument("--eyes", default="0,0", metavar="L,R", help="eyelids, 0 open .. 1 closed")
-    render.add_argument("--gaze", default="0,0", metavar="X,Y", help="gaze in -1..1 (x right, y up)")
+    render.add_argument(
+        "--gaze", default="0,0", metavar="X,Y", help="gaze in -1..1 (x right, y up)"
+    )
     render.add_argument("--head", default="0,0,0", metavar="YAW,PITCH,ROLL", help="degrees")
     render.add_argument("--wrinkle", type=float, default=0.0, help="wrinkle weight 0..1")
     render.add_argument("--size", type=int, default=512, help="output width and height (px)")
     render.add_argument("--no-masks", action="store_true", help="non-masking mode")
-    render.add_argument("--sheet", action="store_true",
-                        help="a labelled contact sheet of expressions, blink, wink and gaze")
+    render.add_argument(
+        "--sheet",
+        action="store_true",
+        help="a labelled contact sheet of expressions, blink, wink and gaze",
+    )
     render.add_argument("--out", required=True, type=Path, metavar="FILE.png")
     render.set_defaults(func=cmd_render)
 
@@ -54,13 +76,17 @@ def cmd_stats(args: argparse.Namespace) -> int:
     from mien_face.mesh import default_mesh
 
     m = default_mesh()
-    print(json.dumps({
-        "vertices": m.vertex_count,
-        "triangles": int(m.triangles.shape[0]),
-        "control_points": len(m.control_points),
-        "strips": list(m.strips),
-        "feature_groups": list(m.groups),
-    }))
+    print(
+        json.dumps(
+            {
+                "vertices": m.vertex_count,
+                "triangles": int(m.triangles.shape[0]),
+                "control_points": len(m.control_points),
+                "strips": list(m.strips),
+                "feature_groups": list(m.groups),
+            }
+        )
+    )
     return 0
 
 
@@ -114,8 +140,12 @@ def cmd_render(args: argparse.Namespace) -> int:
     ctx = create_context()
     try:
         if args.sheet:
-            image = contact_sheet(ctx, bundle, tile=min(args.size, 256) if args.size else 256,
-                                  masking=not args.no_masks)
+            image = contact_sheet(
+                ctx,
+                bundle,
+                tile=min(args.size, 256) if args.size else 256,
+                masking=not args.no_masks,
+            )
         else:
             exprs = dict(parse_expression_arg(e, lib) for e in args.expression)
             eyes = _floats(args.eyes, 2, "--eyes")
@@ -125,8 +155,14 @@ def cmd_render(args: argparse.Namespace) -> int:
                 raise FaceError("--eyes values must lie within 0..1")
             if not all(-1 <= v <= 1 for v in gaze):
                 raise FaceError("--gaze values must lie within -1..1")
-            row = state(lib, expressions=exprs, eyes=(eyes[0], eyes[1]), gaze=(gaze[0], gaze[1]),
-                        head=(head[0], head[1], head[2]), wrinkle=args.wrinkle)
+            row = state(
+                lib,
+                expressions=exprs,
+                eyes=(eyes[0], eyes[1]),
+                gaze=(gaze[0], gaze[1]),
+                head=(head[0], head[1], head[2]),
+                wrinkle=args.wrinkle,
+            )
             renderer = FaceRenderer(ctx, args.size)
             image = renderer.render_state(renderer.upload(bundle), row, masking=not args.no_masks)
     finally:

@@ -37,10 +37,7 @@ def _expand(group_moves: dict[str, Any], mesh: Mesh, where: str) -> F64:
         ):
             raise ExpressionError(f"{where}: move of {key!r} must be two finite numbers")
         dx, dy = float(move[0]), float(move[1])
-        if key.endswith("_*"):
-            sides = [(key[:-1] + "L", dx), (key[:-1] + "R", -dx)]
-        else:
-            sides = [(key, dx)]
+        sides = [(key[:-1] + "L", dx), (key[:-1] + "R", -dx)] if key.endswith("_*") else [(key, dx)]
         for group, sx in sides:
             if group not in mesh.groups:
                 raise ExpressionError(f"{where}: unknown feature group {group!r}")
@@ -90,8 +87,15 @@ class ExpressionLibrary:
             out[self.id_of(name)] = float(w)
         return out
 
-    def with_expression(self, name: str, cues: dict[str, float], *, swell: float = 0.0,
-                        wrinkle: float = 0.0, mesh: Mesh | None = None) -> ExpressionLibrary:
+    def with_expression(
+        self,
+        name: str,
+        cues: dict[str, float],
+        *,
+        swell: float = 0.0,
+        wrinkle: float = 0.0,
+        mesh: Mesh | None = None,
+    ) -> ExpressionLibrary:
         """A new library with one more expression made of existing cues (cue -> amount)."""
         if not _NAME.match(name):
             raise ExpressionError(
@@ -132,22 +136,22 @@ def from_dict(raw: dict[str, Any], mesh: Mesh | None = None) -> ExpressionLibrar
     cues = {name: _expand(moves, mesh, f"cue {name!r}") for name, moves in cues_raw.items()}
     names: list[str] = []
     disp, swell, wrinkle = [], [], []
-    for k, e in enumerate(exprs):
-        if not isinstance(e, dict) or e.get("id") != k or not isinstance(e.get("name"), str):
+    for k, ex in enumerate(exprs):
+        if not isinstance(ex, dict) or ex.get("id") != k or not isinstance(ex.get("name"), str):
             raise ExpressionError(f"expression #{k} must be an object with id {k} and a name")
-        if e["name"] in names:
-            raise ExpressionError(f"expression {e['name']!r} is defined twice")
+        if ex["name"] in names:
+            raise ExpressionError(f"expression {ex['name']!r} is defined twice")
         d = np.zeros((mesh.vertex_count, 2))
-        for cue, amount in dict(e.get("cues", {})).items():
+        for cue, amount in dict(ex.get("cues", {})).items():
             if cue not in cues:
                 raise ExpressionError(
-                    f"expression {e['name']!r}: unknown cue {cue!r} (known: {', '.join(cues)})"
+                    f"expression {ex['name']!r}: unknown cue {cue!r} (known: {', '.join(cues)})"
                 )
             d += _amount(amount, f"amount of cue {cue!r}", -2.0, 2.0) * cues[cue]
-        names.append(e["name"])
+        names.append(ex["name"])
         disp.append(d)
-        swell.append(_amount(e.get("swell", 0.0), "swell", 0.0, 2.0))
-        wrinkle.append(_amount(e.get("wrinkle", 0.0), "wrinkle", 0.0, 1.0))
+        swell.append(_amount(ex.get("swell", 0.0), "swell", 0.0, 2.0))
+        wrinkle.append(_amount(ex.get("wrinkle", 0.0), "wrinkle", 0.0, 1.0))
     if tuple(names[: len(BUILTIN)]) != BUILTIN:
         raise ExpressionError(f"the first expressions must be the built-ins {BUILTIN}")
     eyelids = np.stack([_expand(lids[s], mesh, f"eyelids {s}") for s in ("L", "R")])

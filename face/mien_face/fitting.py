@@ -47,7 +47,10 @@ class Placement:
 
     def warp(self, im: Image.Image, fill: int | tuple[int, ...] = 0) -> Image.Image:
         return im.transform(
-            self.size, Image.Transform.AFFINE, self.affine_data(), Image.Resampling.BICUBIC,
+            self.size,
+            Image.Transform.AFFINE,
+            self.affine_data(),
+            Image.Resampling.BICUBIC,
             fillcolor=fill,
         )
 
@@ -71,7 +74,9 @@ def order_pupils(pupils: list[float] | tuple[float, ...], size: tuple[int, int])
     w, h = size
     for x, y in p:
         if not (0 <= x < w and 0 <= y < h):
-            raise FitError(f"pupil ({x:g}, {y:g}) lies outside the {w}×{h} photo", code="bad_pupils")
+            raise FitError(
+                f"pupil ({x:g}, {y:g}) lies outside the {w}×{h} photo", code="bad_pupils"
+            )
     d = float(np.hypot(*(p[0] - p[1])))
     if d < MIN_IPD_PX:
         raise FitError(

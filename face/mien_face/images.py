@@ -32,13 +32,15 @@ def load_image(
         try:
             data = source.read_bytes()
         except OSError as e:
-            raise ImageError(f"{what}: cannot read {source}: {e.strerror}", code="unreadable") from e
+            raise ImageError(
+                f"{what}: cannot read {source}: {e.strerror}", code="unreadable"
+            ) from e
     else:
         data = source
     with warnings.catch_warnings():
         warnings.simplefilter("error", Image.DecompressionBombWarning)
         try:
-            im = Image.open(io.BytesIO(data), formats=FORMATS)
+            im: Image.Image = Image.open(io.BytesIO(data), formats=FORMATS)
         except UnidentifiedImageError:
             raise ImageError(f"{what} is not a PNG or JPEG image", code="not_an_image") from None
         except (Image.DecompressionBombError, Image.DecompressionBombWarning):
@@ -68,8 +70,8 @@ def load_image(
             raise ImageError(f"{what} is truncated or corrupt: {e}", code="corrupt_image") from e
     if mode == "L" and im.mode in ("RGBA", "LA"):
         alpha = im.getchannel("A")
-        lo, _hi = alpha.getextrema()  # type: ignore[misc]
-        if lo < 255:
+        lo = alpha.getextrema()[0]
+        if isinstance(lo, int | float) and lo < 255:
             # A mask painted on a transparent layer: opaque paint marks the region.
             return alpha
     return im.convert(mode)

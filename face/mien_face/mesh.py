@@ -86,7 +86,12 @@ def from_dict(raw: dict[str, Any]) -> Mesh:
         swell=np.asarray(raw["swell"], dtype=np.float64),
         nose_tip=int(raw["landmarks"]["nose_tip"]),
         pupils=np.asarray([raw["landmarks"]["pupil_L"], raw["landmarks"]["pupil_R"]], float),
-        bbox=(float(raw["bbox"][0]), float(raw["bbox"][1]), float(raw["bbox"][2]), float(raw["bbox"][3])),
+        bbox=(
+            float(raw["bbox"][0]),
+            float(raw["bbox"][1]),
+            float(raw["bbox"][2]),
+            float(raw["bbox"][3]),
+        ),
         texture_size=(int(raw["texture_size"][0]), int(raw["texture_size"][1])),
         camera={k: float(v) for k, v in raw["camera"].items()},
         raw=raw,

@@ -13,6 +13,7 @@ the viewer's right (the subject's left), y up, z toward the viewer.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import sys
@@ -161,7 +162,7 @@ def build() -> dict[str, Any]:
     all_x = [p[0] for p in positions]
     triangles: list[list[int]] = []
     names = [r[0] for r in _ROWS]
-    for upper, lower in zip(names, names[1:], strict=False):
+    for upper, lower in itertools.pairwise(names):
         triangles += _strip_triangles(rows[upper], rows[lower], all_x)
     # Counter-clockwise seen from +z (front faces).
     for t in triangles:
@@ -199,9 +200,7 @@ def build() -> dict[str, Any]:
     pupils = [[0.5, 0.0], [-0.5, 0.0]]  # subject's left (viewer's right), then right
     # The eye region: triangles drawn for the pupil layer (under the face's holes).
     eye_rows = {"upper_lid", "eye_corner", "lower_lid"}
-    eye_tris = [
-        k for k, t in enumerate(triangles) if any(row_of[v] in eye_rows for v in t)
-    ]
+    eye_tris = [k for k, t in enumerate(triangles) if any(row_of[v] in eye_rows for v in t)]
 
     def r6(v: float) -> float:
         return round(v, 6)
@@ -226,7 +225,12 @@ def build() -> dict[str, Any]:
         "bbox": [r6(xmin), r6(ymin), r6(xmax), r6(ymax)],
         "eye_triangles": eye_tris,
         "texture_size": [512, 640],
-        "camera": {"fovy_deg": 24.0, "distance": 8.0, "pivot_z": -0.9, "centre_y": r6((ymax + ymin) / 2)},
+        "camera": {
+            "fovy_deg": 24.0,
+            "distance": 8.0,
+            "pivot_z": -0.9,
+            "centre_y": r6((ymax + ymin) / 2),
+        },
     }
 
 

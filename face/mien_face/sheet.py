@@ -32,8 +32,9 @@ def sheet_states() -> list[tuple[str, dict[str, object]]]:
     return tiles
 
 
-def contact_sheet(ctx: moderngl.Context, bundle: Bundle, tile: int = 256,
-                  *, masking: bool = True) -> Image.Image:
+def contact_sheet(
+    ctx: moderngl.Context, bundle: Bundle, tile: int = 256, *, masking: bool = True
+) -> Image.Image:
     lib = default_library()
     renderer = FaceRenderer(ctx, tile)
     avatar = renderer.upload(bundle)

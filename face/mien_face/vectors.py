@@ -44,26 +44,83 @@ def _cases() -> list[dict[str, Any]]:
     mesh = default_mesh()
     rng = np.random.default_rng(7)
     fitted = np.clip(mesh.uv_default + rng.normal(0, 0.004, mesh.uv_default.shape), 0, 1)
-    default = {"base_uv": mesh.uv_default.round(7).tolist(),
-               "ipd_uv": mesh.ipd_uv_default.round(9).tolist()}
+    default = {
+        "base_uv": mesh.uv_default.round(7).tolist(),
+        "ipd_uv": mesh.ipd_uv_default.round(9).tolist(),
+    }
     custom = {"base_uv": fitted.round(7).tolist(), "ipd_uv": [0.41, 0.33]}
     return [
-        {"name": "neutral_to_happy", **default, "initial": {},
-         "steps": [{"dt": 1 / 60, "target": {"expressions": {"happy": 1.0}}},
-                   {"dt": 1 / 60}, {"dt": 0.05}, {"dt": 0.5}]},
-        {"name": "blend_surprise_fear_with_blink", **custom,
-         "initial": {"expressions": {"melancholy": 0.5}},
-         "steps": [{"dt": 1 / 30, "target": {"expressions": {"surprise": 0.6, "fear": 0.4},
-                                              "eyes": [1.0, 1.0]}},
-                   {"dt": 1 / 30}, {"dt": 0.1, "target": {"eyes": [0.0, 0.0]}}, {"dt": 0.2}]},
-        {"name": "wink_left_gaze_head", **default, "initial": {"gaze": [-0.5, 0.2]},
-         "steps": [{"dt": 0.02, "target": {"eyes": [1.0, 0.0], "gaze": [1.0, -0.3],
-                                            "gaze_speed": 6.0, "head": [25.0, -10.0, 5.0]}},
-                   {"dt": 0.013}, {"dt": 0.3}, {"dt": 2.0}]},
-        {"name": "every_expression_with_wrinkle", **custom, "initial": {},
-         "steps": [{"dt": 0.04, "target": {"expressions": {n: 0.3 for n in
-                    ("melancholy", "surprise", "fear", "happy", "disgust", "anger", "cunning")},
-                    "wrinkle": 0.4}}, {"dt": 0.25}, {"dt": 0.0}]},
+        {
+            "name": "neutral_to_happy",
+            **default,
+            "initial": {},
+            "steps": [
+                {"dt": 1 / 60, "target": {"expressions": {"happy": 1.0}}},
+                {"dt": 1 / 60},
+                {"dt": 0.05},
+                {"dt": 0.5},
+            ],
+        },
+        {
+            "name": "blend_surprise_fear_with_blink",
+            **custom,
+            "initial": {"expressions": {"melancholy": 0.5}},
+            "steps": [
+                {
+                    "dt": 1 / 30,
+                    "target": {"expressions": {"surprise": 0.6, "fear": 0.4}, "eyes": [1.0, 1.0]},
+                },
+                {"dt": 1 / 30},
+                {"dt": 0.1, "target": {"eyes": [0.0, 0.0]}},
+                {"dt": 0.2},
+            ],
+        },
+        {
+            "name": "wink_left_gaze_head",
+            **default,
+            "initial": {"gaze": [-0.5, 0.2]},
+            "steps": [
+                {
+                    "dt": 0.02,
+                    "target": {
+                        "eyes": [1.0, 0.0],
+                        "gaze": [1.0, -0.3],
+                        "gaze_speed": 6.0,
+                        "head": [25.0, -10.0, 5.0],
+                    },
+                },
+                {"dt": 0.013},
+                {"dt": 0.3},
+                {"dt": 2.0},
+            ],
+        },
+        {
+            "name": "every_expression_with_wrinkle",
+            **custom,
+            "initial": {},
+            "steps": [
+                {
+                    "dt": 0.04,
+                    "target": {
+                        "expressions": {
+                            n: 0.3
+                            for n in (
+                                "melancholy",
+                                "surprise",
+                                "fear",
+                                "happy",
+                                "disgust",
+                                "anger",
+                                "cunning",
+                            )
+                        },
+                        "wrinkle": 0.4,
+                    },
+                },
+                {"dt": 0.25},
+                {"dt": 0.0},
+            ],
+        },
     ]
 
 
@@ -84,15 +141,17 @@ def build(lib: ExpressionLibrary | None = None) -> dict[str, Any]:
                 target, speed = _target(lib, step["target"])
             cur = advance(cur[None], target[None], step["dt"], r, np.array([speed]))[0]
             g = ev.evaluate(cur[None], base, ipd)
-            expects.append({
-                "state": cur.round(12).tolist(),
-                "uv": g.uv[0].round(12).tolist(),
-                "pupil_offset": g.pupil_offset[0].round(12).tolist(),
-                "closed": g.closed[0].round(12).tolist(),
-                "swell": round(float(g.swell[0]), 12),
-                "wrinkle": round(float(g.wrinkle[0]), 12),
-                "head": g.head[0].round(12).tolist(),
-            })
+            expects.append(
+                {
+                    "state": cur.round(12).tolist(),
+                    "uv": g.uv[0].round(12).tolist(),
+                    "pupil_offset": g.pupil_offset[0].round(12).tolist(),
+                    "closed": g.closed[0].round(12).tolist(),
+                    "swell": round(float(g.swell[0]), 12),
+                    "wrinkle": round(float(g.wrinkle[0]), 12),
+                    "head": g.head[0].round(12).tolist(),
+                }
+            )
         out.append({**case, "expect": expects})
     return {"format": FORMAT, "library_version": lib.version, "tolerance": 1e-6, "cases": out}
 

@@ -8,10 +8,6 @@ from collections.abc import Iterator
 
 import moderngl
 import pytest
-from mien_face.bundle import Bundle, make_bundle
-from mien_face.images import load_image
-from mien_face.render.context import create_context
-from mien_face.synthetic import make_face
 from PIL import Image
 from portraits import (
     ASTRONAUT,
@@ -21,6 +17,11 @@ from portraits import (
     HOPPER_NOSE,
     HOPPER_PUPILS,
 )
+
+from mien_face.bundle import Bundle, make_bundle
+from mien_face.images import load_image
+from mien_face.render.context import create_context
+from mien_face.synthetic import make_face
 
 
 @pytest.fixture(scope="session")

@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+
 from mien_face import vectors
 from mien_face.animation import Evaluator, advance, rates, state
 from mien_face.expressions import default_library

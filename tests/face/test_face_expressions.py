@@ -9,6 +9,7 @@ import json
 
 import numpy as np
 import pytest
+
 from mien_face.errors import ExpressionError
 from mien_face.expressions import BUILTIN, default_library, from_dict
 from mien_face.mesh import default_mesh

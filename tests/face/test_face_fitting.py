@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from PIL import Image
+from portraits import ASTRONAUT_NOSE, ASTRONAUT_PUPILS
+
 from mien_face.bundle import make_bundle
 from mien_face.errors import FitError, UVSetError
 from mien_face.fitting import order_pupils, place
 from mien_face.mesh import default_mesh
 from mien_face.uvset import UVSet
-from PIL import Image
-from portraits import ASTRONAUT_NOSE, ASTRONAUT_PUPILS
 
 
 def test_pixel_to_texture_coordinate_is_pixel_over_size() -> None:

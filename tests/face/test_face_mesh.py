@@ -7,6 +7,7 @@ import json
 from collections import Counter
 
 import numpy as np
+
 from mien_face import meshgen
 from mien_face.mesh import default_mesh
 from mien_protocol.data import face_dir

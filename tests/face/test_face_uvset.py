@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 import pytest
+
 from mien_face.errors import UVSetError
 from mien_face.uvset import UVSet
 

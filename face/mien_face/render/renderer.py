@@ -36,6 +36,13 @@ def _program(ctx: moderngl.Context) -> moderngl.Program:
         raise RenderError(f"shader compile failed: {e}", code="shader") from e
 
 
+def _uniform(prog: moderngl.Program, name: str) -> moderngl.Uniform:
+    member = prog[name]
+    if not isinstance(member, moderngl.Uniform):
+        raise RenderError(f"shader has no uniform {name!r}", code="shader")
+    return member
+
+
 @dataclass(eq=False)
 class AvatarTextures:
     """GL textures and the base-UV buffer of one bundle."""
@@ -56,8 +63,13 @@ class AvatarTextures:
 class FaceRenderer:
     """Renders avatars at ``size`` × ``size`` pixels on ``ctx``."""
 
-    def __init__(self, ctx: moderngl.Context, size: int = 512, mesh: Mesh | None = None,
-                 lib: ExpressionLibrary | None = None) -> None:
+    def __init__(
+        self,
+        ctx: moderngl.Context,
+        size: int = 512,
+        mesh: Mesh | None = None,
+        lib: ExpressionLibrary | None = None,
+    ) -> None:
         if not 16 <= size <= 4096:
             raise RenderError(f"size must be within 16..4096 pixels, not {size}", code="bad_size")
         self.ctx = ctx
@@ -77,7 +89,7 @@ class FaceRenderer:
         self.depth = ctx.depth_renderbuffer((size, size))
         self.fbo = ctx.framebuffer(color_attachments=[self.color], depth_attachment=self.depth)
         for i, name in enumerate(("u_face", "u_closed", "u_pupil", "u_eyeball", "u_wrinkles")):
-            self.prog[name].value = i
+            _uniform(self.prog, name).value = i
 
     def upload(self, bundle: Bundle) -> AvatarTextures:
         """Put a bundle's images on the GPU."""
@@ -101,19 +113,22 @@ class FaceRenderer:
             bundle=bundle,
         )
 
-    def draw(self, avatar: AvatarTextures, geometry: Geometry, index: int = 0,
-             *, masking: bool = True) -> Image.Image:
+    def draw(
+        self, avatar: AvatarTextures, geometry: Geometry, index: int = 0, *, masking: bool = True
+    ) -> Image.Image:
         """Render avatar ``index`` of ``geometry`` and return an RGBA image."""
         ctx = self.ctx
         self.uv.write(np.ascontiguousarray(geometry.uv[index], dtype="f4").tobytes())
         prog = self.prog
-        prog["u_mvp"].write(mvp(self.mesh, geometry.head[index]).T.astype("f4").tobytes())
-        prog["u_swell"].value = float(geometry.swell[index])
-        prog["u_pupil_offset"].value = tuple(float(c) for c in geometry.pupil_offset[index])
-        prog["u_recess"].value = RECESS
-        prog["u_masking"].value = 1 if masking else 0
-        prog["u_closed_lr"].value = tuple(float(c) for c in geometry.closed[index])
-        prog["u_wrinkle"].value = float(geometry.wrinkle[index])
+        _uniform(prog, "u_mvp").write(mvp(self.mesh, geometry.head[index]).T.astype("f4").tobytes())
+        _uniform(prog, "u_swell").value = float(geometry.swell[index])
+        _uniform(prog, "u_pupil_offset").value = tuple(
+            float(c) for c in geometry.pupil_offset[index]
+        )
+        _uniform(prog, "u_recess").value = RECESS
+        _uniform(prog, "u_masking").value = 1 if masking else 0
+        _uniform(prog, "u_closed_lr").value = tuple(float(c) for c in geometry.closed[index])
+        _uniform(prog, "u_wrinkle").value = float(geometry.wrinkle[index])
         content = [
             (self.pos, "3f", "a_pos"),
             (self.swell, "3f", "a_swell"),
@@ -134,14 +149,16 @@ class FaceRenderer:
             avatar.wrinkle.use(4)
             if masking:
                 ctx.disable(moderngl.BLEND)
-                prog["u_layer"].value = 0
+                _uniform(prog, "u_layer").value = 0
                 eye_vao.render(moderngl.TRIANGLES)
             ctx.enable(moderngl.BLEND)
-            ctx.blend_func = (
-                moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA,
-                moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA,
+            ctx.blend_func = (  # type: ignore[assignment]
+                moderngl.SRC_ALPHA,
+                moderngl.ONE_MINUS_SRC_ALPHA,
+                moderngl.ONE,
+                moderngl.ONE_MINUS_SRC_ALPHA,
             )
-            prog["u_layer"].value = 1
+            _uniform(prog, "u_layer").value = 1
             face_vao.render(moderngl.TRIANGLES)
             ctx.finish()
             data = self.fbo.read(components=4, alignment=1)
@@ -151,15 +168,27 @@ class FaceRenderer:
         # GL rows run bottom-up; images top-down.
         return Image.frombuffer("RGBA", (self.size, self.size), data, "raw", "RGBA", 0, -1).copy()
 
-    def render_state(self, avatar: AvatarTextures, row: F64, *, masking: bool = True) -> Image.Image:
+    def render_state(
+        self, avatar: AvatarTextures, row: F64, *, masking: bool = True
+    ) -> Image.Image:
         """Render one settled state row (see mien_face.animation.state)."""
         uvs = avatar.bundle.uvset
         geo = self.evaluator.evaluate(row[None, :], uvs.uv, uvs.ipd_uv)
         return self.draw(avatar, geo, 0, masking=masking)
 
     def release(self) -> None:
-        for obj in (self.prog, self.pos, self.swell, self.uv, self.ibo, self.eye_ibo,
-                    self.blank, self.color, self.depth, self.fbo):
+        for obj in (
+            self.prog,
+            self.pos,
+            self.swell,
+            self.uv,
+            self.ibo,
+            self.eye_ibo,
+            self.blank,
+            self.color,
+            self.depth,
+            self.fbo,
+        ):
             obj.release()
 
 

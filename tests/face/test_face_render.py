@@ -1,0 +1,206 @@
+"""The headless renderer (moderngl, EGL on llvmpipe): what a person would see change,
+and pixels against stored reference images with a stated tolerance.
+
+Tolerance for references: mean absolute error ≤ 1/255 per channel and at most 1 % of
+pixels differing by more than 16/255 (rasterisation may differ by an edge pixel between
+Mesa versions). Rewrite the references with MIEN_UPDATE_REFERENCES=1 after an intended
+change, and look at them."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+
+import moderngl
+import numpy as np
+import pytest
+from PIL import Image
+
+from mien_face.animation import state
+from mien_face.bundle import Bundle
+from mien_face.expressions import default_library
+from mien_face.mesh import default_mesh
+from mien_face.render.camera import to_pixels
+from mien_face.render.renderer import AvatarTextures, FaceRenderer
+
+REFERENCE = Path(__file__).parent / "reference"
+SIZE = 192
+
+
+@pytest.fixture(scope="module")
+def renderer(gl: moderngl.Context) -> FaceRenderer:
+    return FaceRenderer(gl, SIZE)
+
+
+def draw(
+    r: FaceRenderer, avatar: AvatarTextures, masking: bool = True, **fields: object
+) -> np.ndarray:
+    row = state(default_library(), **fields)  # type: ignore[arg-type]
+    return np.asarray(r.render_state(avatar, row, masking=masking)).astype(np.float64)
+
+
+def box(
+    name: str,
+    head: tuple[float, float, float] = (0, 0, 0),
+    half: float = 0.22,
+    tall: float | None = None,
+) -> tuple[slice, slice]:
+    """Pixel window around a control point ('nose', 'pupil_L'), half-size in mesh units."""
+    m = default_mesh()
+    if name.startswith("pupil_"):
+        v = np.array([m.pupils[0 if name == "pupil_L" else 1][0], 0.0, 0.4])
+    else:
+        v = m.vertices[m.nose_tip if name == "nose" else m.control_points[name]]
+    t = half if tall is None else tall
+    lo = to_pixels(m, (v - [half, -t, 0])[None], head, SIZE)[0]
+    hi = to_pixels(m, (v + [half, -t, 0])[None], head, SIZE)[0]
+    return slice(int(lo[1]), int(hi[1]) + 1), slice(int(lo[0]), int(hi[0]) + 1)
+
+
+def change(a: np.ndarray, b: np.ndarray, where: tuple[slice, slice]) -> float:
+    return float(np.abs(a[where][..., :3] - b[where][..., :3]).mean())
+
+
+@pytest.fixture(scope="module")
+def synth(renderer: FaceRenderer, synthetic: Bundle) -> AvatarTextures:
+    return renderer.upload(synthetic)
+
+
+@pytest.fixture(scope="module")
+def astro(renderer: FaceRenderer, astronaut: Bundle) -> AvatarTextures:
+    return renderer.upload(astronaut)
+
+
+@pytest.fixture(scope="module", params=["synth", "astro", "hopper"])
+def avatar(
+    request: pytest.FixtureRequest, renderer: FaceRenderer, hopper: Bundle
+) -> AvatarTextures:
+    if request.param == "hopper":
+        return renderer.upload(hopper)
+    out: AvatarTextures = request.getfixturevalue(request.param)
+    return out
+
+
+def test_background_is_transparent_and_face_opaque(
+    renderer: FaceRenderer, avatar: AvatarTextures
+) -> None:
+    img = draw(renderer, avatar)
+    assert img[0, 0, 3] == 0 and img[-1, -1, 3] == 0
+    ys, xs = box("nose")
+    assert (img[ys, xs, 3] == 255).all()
+
+
+def test_happy_changes_the_mouth_not_the_forehead(
+    renderer: FaceRenderer, avatar: AvatarTextures
+) -> None:
+    neutral, happy = draw(renderer, avatar), draw(renderer, avatar, expressions={"happy": 1.0})
+    mouth = change(neutral, happy, box("mouth_corner_L", half=0.15))
+    assert mouth > 3.0
+    assert mouth > 3 * change(neutral, happy, box("brow_inner_L", half=0.1))
+
+
+def test_surprise_lifts_the_brows_and_anger_lowers_them(
+    renderer: FaceRenderer, avatar: AvatarTextures
+) -> None:
+    neutral = draw(renderer, avatar)
+    for name in ("surprise", "anger", "melancholy"):
+        moved = draw(renderer, avatar, expressions={name: 1.0})
+        region = "mouth_corner_R" if name == "melancholy" else "brow_inner_R"
+        assert change(neutral, moved, box(region, half=0.15)) > 2.0, name
+
+
+def test_blink_closes_both_eyes_and_a_wink_only_one(
+    renderer: FaceRenderer, avatar: AvatarTextures
+) -> None:
+    neutral = draw(renderer, avatar)
+    blink = draw(renderer, avatar, eyes=(1.0, 1.0))
+    wink = draw(renderer, avatar, eyes=(1.0, 0.0))
+    left, right = box("upper_lid_L", half=0.15), box("upper_lid_R", half=0.15)
+    assert change(neutral, blink, left) > 4 and change(neutral, blink, right) > 4
+    assert change(neutral, wink, left) > 4
+    assert change(neutral, wink, right) < 0.5, "the other eye stays open"
+    assert change(neutral, blink, box("mouth_corner_L", half=0.15)) < 0.5
+
+
+def dark_centroid_x(img: np.ndarray, where: tuple[slice, slice]) -> float:
+    """x of the darkest part (the iris) of a window, weighting the darkest third."""
+    patch = img[where][..., :3].mean(axis=2)
+    weight = np.clip(np.percentile(patch, 33) - patch, 0, None)
+    xs = np.arange(patch.shape[1])[None, :]
+    return float((weight * xs).sum() / weight.sum())
+
+
+def test_gaze_moves_the_pupils_only_in_masking_mode(
+    renderer: FaceRenderer, avatar: AvatarTextures
+) -> None:
+    eye = box("pupil_L", half=0.18, tall=0.05)
+    left = draw(renderer, avatar, gaze=(-1.0, 0.0))
+    right = draw(renderer, avatar, gaze=(1.0, 0.0))
+    assert dark_centroid_x(right, eye) > dark_centroid_x(left, eye) + 3.0
+    flat_left = draw(renderer, avatar, masking=False, gaze=(-1.0, 0.0))
+    flat_right = draw(renderer, avatar, masking=False, gaze=(1.0, 0.0))
+    assert np.array_equal(flat_left, flat_right), "no pupil layer without masks"
+    # At rest the two modes agree: the eyeball layer is the photo's own eye.
+    still = box("upper_lid_L", half=0.2)
+    assert change(draw(renderer, avatar), draw(renderer, avatar, masking=False), still) < 6.0
+
+
+def test_head_turn_moves_the_nose(renderer: FaceRenderer, synth: AvatarTextures) -> None:
+    m = default_mesh()
+    straight = to_pixels(m, m.vertices[[m.nose_tip]], (0, 0, 0), SIZE)[0]
+    turned = to_pixels(m, m.vertices[[m.nose_tip]], (30, 0, 0), SIZE)[0]
+    assert turned[0] > straight[0] + 10
+    a, b = draw(renderer, synth), draw(renderer, synth, head=(30.0, 0.0, 0.0))
+    assert np.abs(a - b).mean() > 5
+
+
+def test_rendering_is_deterministic(renderer: FaceRenderer, synth: AvatarTextures) -> None:
+    img = draw(renderer, synth, expressions={"happy": 1.0})
+    again = draw(renderer, synth, expressions={"happy": 1.0})
+    assert np.array_equal(img, again)
+
+
+def test_happy_swells_the_cheeks(renderer: FaceRenderer, synth: AvatarTextures) -> None:
+    """The one vertex morph: with the swell the cheeks move; without it they do not."""
+    uvs = synth.bundle.uvset
+    row = state(default_library(), expressions={"happy": 1.0})
+    geo = renderer.evaluator.evaluate(row[None], uvs.uv, uvs.ipd_uv)
+    assert geo.swell[0] == 1.0
+    flat = dataclasses.replace(geo, swell=np.zeros(1))
+    swollen = np.asarray(renderer.draw(synth, geo)).astype(float)
+    unswollen = np.asarray(renderer.draw(synth, flat)).astype(float)
+    m = default_mesh()
+    px = to_pixels(m, m.vertices[m.groups["cheek_L"][0]], (0, 0, 0), SIZE)
+    cheek = (
+        slice(int(px[:, 1].min()) - 4, int(px[:, 1].max()) + 4),
+        slice(int(px[:, 0].min()) - 4, int(px[:, 0].max()) + 4),
+    )
+    assert change(swollen, unswollen, cheek) > 0.2
+    assert change(swollen, unswollen, box("brow_middle_L", half=0.1)) == 0.0
+
+
+REFERENCES = {
+    "synthetic_neutral": ("synth", {}),
+    "synthetic_happy": ("synth", {"expressions": {"happy": 1.0}}),
+    "synthetic_wink_gaze": ("synth", {"eyes": (1.0, 0.0), "gaze": (0.8, 0.3)}),
+    "synthetic_turn_fear": ("synth", {"head": (25.0, -8.0, 4.0), "expressions": {"fear": 1.0}}),
+    "astronaut_neutral": ("astro", {}),
+    "astronaut_surprise_blink": ("astro", {"expressions": {"surprise": 1.0}, "eyes": (1.0, 1.0)}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCES))
+def test_matches_reference_image(
+    renderer: FaceRenderer, request: pytest.FixtureRequest, name: str
+) -> None:
+    which, fields = REFERENCES[name]
+    avatar: AvatarTextures = request.getfixturevalue(which)
+    got = renderer.render_state(avatar, state(default_library(), **fields))  # type: ignore[arg-type]
+    path = REFERENCE / f"{name}.png"
+    if os.environ.get("MIEN_UPDATE_REFERENCES") == "1":
+        got.save(path)
+    ref = np.asarray(Image.open(path).convert("RGBA")).astype(np.float64)
+    diff = np.abs(np.asarray(got).astype(np.float64) - ref)
+    assert diff.mean() <= 1.0, f"{name}: mean abs error {diff.mean():.2f}/255"
+    assert (diff.max(axis=2) > 16).mean() <= 0.01, f"{name}: too many differing pixels"
