@@ -43,9 +43,9 @@ def load_image(
             im: Image.Image = Image.open(io.BytesIO(data), formats=FORMATS)
         except UnidentifiedImageError:
             raise ImageError(f"{what} is not a PNG or JPEG image", code="not_an_image") from None
-        except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+        except (Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
             raise ImageError(
-                f"{what} declares too many pixels (decompression bomb refused)",
+                f"{what} declares too many pixels; decompression bomb refused ({e})",
                 code="decompression_bomb",
             ) from None
         except (OSError, SyntaxError, ValueError) as e:
