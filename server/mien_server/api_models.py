@@ -113,3 +113,19 @@ class JoinToken(BaseModel):
     room: str
     avatars: list[str]
     expires: int = Field(description="Unix time the token stops working")
+
+
+_ERROR_DESCRIPTIONS = {
+    400: "The request cannot be understood",
+    401: "A credential is missing",
+    403: "The credential given does not allow this",
+    404: "No such resource",
+    409: "That name already exists",
+    413: "The body is over the upload cap",
+    422: "Well-formed but invalid; the message names the problem",
+}
+
+
+def error_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses=`` for the error statuses a route may answer."""
+    return {s: {"model": ErrorResponse, "description": _ERROR_DESCRIPTIONS[s]} for s in statuses}

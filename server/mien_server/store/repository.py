@@ -20,7 +20,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from mien_face.expressions import ExpressionLibrary, default_library
 from sqlalchemy import delete, event, exists, func, select, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
@@ -31,6 +30,7 @@ from sqlalchemy.ext.asyncio import (
     create_async_engine,
 )
 
+from mien_face.expressions import ExpressionLibrary, default_library
 from mien_server import auth
 from mien_server.directory import AvatarInfo, RoomInfo
 from mien_server.errors import Conflict

@@ -5,8 +5,9 @@
 from __future__ import annotations
 
 from alembic import context
-from mien_server.store.tables import Base
 from sqlalchemy import create_engine
+
+from mien_server.store.tables import Base
 
 config = context.config
 connection = config.attributes.get("connection")

@@ -1,0 +1,207 @@
+"""``create_app(settings)``: the FastAPI application. Building it resolves the token secret
+(``settings.secret`` or a random one kept in ``data_dir/secret``, mode 0600) and wires the
+routers, error handlers, upload cap and static files; the lifespan opens the store
+(migrating it to head) and starts and stops the realtime part. Nothing connects at
+import or at construction."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import importlib
+import logging
+import os
+from collections.abc import AsyncIterator
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.staticfiles import StaticFiles
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+import mien_face.render
+from mien_face.errors import FaceError
+from mien_protocol.data import face_dir
+from mien_server import auth
+from mien_server.deps import Services
+from mien_server.errors import STATUS_CODES, ApiError
+from mien_server.routers import assets, avatars, expressions, health, rooms
+from mien_server.settings import Settings
+from mien_server.store import Store
+
+log = logging.getLogger("mien.server")
+
+CLIENT_DIR = Path(__file__).resolve().parents[2] / "client_web"
+SHADER_DIR = Path(mien_face.render.__file__).resolve().parent / "shaders"
+WORK_SLOTS = 2  # concurrent fits / re-encodes (each holds a few tens of MB)
+FACE_ERROR_STATUS = {"duplicate": 409}
+
+
+def resolve_secret(settings: Settings) -> Settings:
+    """Settings with ``secret`` set: the configured one, else data_dir/secret (made once,
+    0600, never rewritten)."""
+    if settings.secret:
+        return settings
+    path = settings.data_dir / "secret"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        secret = path.read_text().strip()
+    else:
+        secret = auth.new_secret() + auth.new_secret()
+        with os.fdopen(fd, "w") as f:
+            f.write(secret + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+    if not secret:
+        raise ValueError(f"{path} is empty; delete it to make a new secret")
+    return settings.model_copy(update={"secret": secret})
+
+
+def error_body(code: str, message: str) -> dict[str, Any]:
+    return {"error": {"code": code, "message": message}}
+
+
+def _error(
+    status: int, code: str, message: str, headers: dict[str, str] | None = None
+) -> JSONResponse:
+    return JSONResponse(error_body(code, message), status_code=status, headers=headers)
+
+
+class BodyTooLarge(StarletteHTTPException):
+    """Raised from inside ``receive`` when a streamed body passes the cap; FastAPI lets
+    HTTPExceptions out of body parsing untouched, so the client gets this 413."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, f"the request body is over the {limit}-byte upload cap")
+
+
+class BodyLimit:
+    """Refuse bodies over ``limit`` bytes: at once when Content-Length says so, else as
+    soon as the streamed body passes it (never buffering more than the cap)."""
+
+    def __init__(self, app: ASGIApp, limit: int) -> None:
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = dict(scope["headers"]).get(b"content-length")
+        if length is not None and length.isdigit() and int(length) > self.limit:
+            # uvicorn reads and discards the unread body after the response, so the
+            # client sees this 413 rather than a reset connection.
+            resp = _error(
+                413,
+                "too_large",
+                f"the request body is {int(length)} bytes; the upload cap is {self.limit}",
+            )
+            await resp(scope, receive, send)
+            return
+        seen = 0
+
+        async def counted() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.limit:
+                    raise BodyTooLarge(self.limit)
+            return message
+
+        await self.app(scope, counted, send)
+
+
+class NoCacheFiles(StaticFiles):
+    """Static files that a browser must revalidate (they change with the code)."""
+
+    def file_response(self, *args: Any, **kwargs: Any) -> Any:
+        resp = super().file_response(*args, **kwargs)
+        resp.headers["Cache-Control"] = "no-cache"
+        return resp
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    async def api_error(_r: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, ApiError)
+        return _error(exc.status, exc.code, exc.message)
+
+    async def face_error(_r: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, FaceError)
+        return _error(FACE_ERROR_STATUS.get(exc.code, 422), exc.code, str(exc))
+
+    async def http_error(_r: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, StarletteHTTPException)
+        code = STATUS_CODES.get(exc.status_code, "http_error")
+        return _error(exc.status_code, code, str(exc.detail), headers=dict(exc.headers or {}))
+
+    async def validation_error(_r: Request, exc: Exception) -> JSONResponse:
+        assert isinstance(exc, RequestValidationError)
+        parts = []
+        for err in exc.errors()[:5]:
+            loc = ".".join(str(p) for p in err.get("loc", ()))
+            parts.append(f"{loc}: {err.get('msg', 'invalid')}")
+        return _error(422, "invalid_request", "; ".join(parts) or "invalid request")
+
+    app.add_exception_handler(ApiError, api_error)
+    app.add_exception_handler(FaceError, face_error)
+    app.add_exception_handler(StarletteHTTPException, http_error)
+    app.add_exception_handler(RequestValidationError, validation_error)
+
+
+def _load_realtime(settings: Settings, store: Store) -> Any:
+    # Built in parallel by another part of the project; REST works without it.
+    try:
+        module = importlib.import_module("mien_server.realtime")
+    except ImportError as e:
+        log.info("realtime part not loaded (%s); serving REST only", e)
+        return None
+    return module.Realtime(settings, store)
+
+
+def create_app(settings: Settings) -> FastAPI:
+    settings = resolve_secret(settings)
+    store = Store(settings.db_url())
+    rt = _load_realtime(settings, store)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await store.open()
+        try:
+            if rt is not None:
+                await rt.start()
+            try:
+                yield
+            finally:
+                if rt is not None:
+                    await rt.stop()
+        finally:
+            await store.close()
+
+    app = FastAPI(
+        title="mien",
+        version="1",
+        summary="Avatar-expression server: avatars and their assets over REST, room state "
+        "over websockets",
+        lifespan=lifespan,
+    )
+    app.state.services = Services(
+        settings=settings, store=store, work_slots=asyncio.Semaphore(WORK_SLOTS)
+    )
+    app.state.realtime = rt
+    _install_error_handlers(app)
+    for r in (health.router, avatars.router, assets.router, expressions.router, rooms.router):
+        app.include_router(r)
+    if rt is not None:
+        app.include_router(rt.router)
+    app.mount("/protocol/face", NoCacheFiles(directory=face_dir()), name="protocol")
+    app.mount("/shaders", NoCacheFiles(directory=SHADER_DIR), name="shaders")
+    if CLIENT_DIR.is_dir():
+        app.mount("/", NoCacheFiles(directory=CLIENT_DIR, html=True), name="client")
+    app.add_middleware(BodyLimit, limit=settings.max_upload_bytes)
+    return app

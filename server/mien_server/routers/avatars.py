@@ -1,0 +1,236 @@
+"""/api/avatars: create an avatar from a photo + pupil positions or from a ``mien fit``
+bundle, list, get, delete; its UV set (GET/PUT) and its replaceable images (eyes-closed,
+masks, wrinkles). Creating returns the owner token once; changing needs it as a Bearer
+token. The face-engine work runs in worker threads (``images``); the store writes each
+change in one transaction."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from enum import StrEnum
+from pathlib import PurePosixPath
+from typing import Annotated, Any, TypeVar
+
+from fastapi import APIRouter, Body, File, Form, Query, Response, UploadFile
+
+from mien_server.api_models import Avatar, AvatarCreated, AvatarList, error_responses
+from mien_server.deps import ApiKeyGuard, AvatarId, OwnedAvatar, Services, ServicesDep, StoreDep
+from mien_server.errors import NotFound, Unprocessable
+from mien_server.routers import images
+from mien_server.store import AvatarRecord
+
+router = APIRouter(prefix="/api/avatars", tags=["avatars"])
+T = TypeVar("T")
+
+
+class ImageName(StrEnum):
+    closed = "closed"
+    pupil_mask = "pupil_mask"
+    hole_mask = "hole_mask"
+    wrinkles = "wrinkles"
+
+
+def avatar_out(rec: AvatarRecord) -> Avatar:
+    return Avatar(
+        id=rec.id,
+        name=rec.name,
+        created=rec.created,
+        texture_size=rec.texture_size,
+        assets=rec.assets(),
+        source=dict(rec.meta.get("source") or {}),
+    )
+
+
+async def _work(services: Services, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    async with services.work_slots:
+        return await asyncio.to_thread(fn, *args, **kwargs)
+
+
+async def _store_new(services: Services, fitted: images.Fitted, name: str) -> AvatarCreated:
+    rec, token = await services.store.create_avatar(
+        name,
+        fitted.files,
+        uvset=fitted.uvset,
+        meta=fitted.meta,
+        texture_size=fitted.texture_size,
+    )
+    return AvatarCreated(**avatar_out(rec).model_dump(), owner_token=token)
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=AvatarCreated,
+    dependencies=[ApiKeyGuard],
+    responses=error_responses(401, 403, 413, 422),
+    summary="Create an avatar from a photo and its pupil positions",
+)
+async def create_avatar(
+    services: ServicesDep,
+    photo: Annotated[UploadFile, File(description="PNG or JPEG face photo")],
+    pupils: Annotated[
+        str, Form(description="pupil centres in photo pixels: x1,y1,x2,y2", max_length=200)
+    ],
+    nose: Annotated[str | None, Form(description="nose tip: x,y", max_length=100)] = None,
+    name: Annotated[str, Form(min_length=1, max_length=64)] = "avatar",
+    eyes_closed: Annotated[UploadFile | None, File(description="same photo, eyes shut")] = None,
+    pupil_mask: Annotated[UploadFile | None, File(description="iris mask, photo size")] = None,
+    hole_mask: Annotated[UploadFile | None, File(description="eye-hole mask, photo size")] = None,
+    wrinkles: Annotated[UploadFile | None, File(description="skin folds, photo size")] = None,
+) -> AvatarCreated:
+    pupil_xy = images.parse_point_list(pupils, 4, "pupils")
+    nose_xy = images.parse_point_list(nose, 2, "nose") if nose else None
+    extras: dict[str, bytes] = {}
+    for key, up in (
+        ("eyes_closed", eyes_closed),
+        ("pupil_mask", pupil_mask),
+        ("hole_mask", hole_mask),
+        ("wrinkles", wrinkles),
+    ):
+        if up is not None:
+            extras[key] = await up.read()
+    data = await photo.read()
+    fitted = await _work(
+        services,
+        images.fit_photo,
+        data,
+        pupil_xy,
+        nose=nose_xy,
+        extras=extras,
+        name=name,
+        max_pixels=services.settings.max_pixels,
+    )
+    return await _store_new(services, fitted, name)
+
+
+@router.post(
+    "/bundle",
+    status_code=201,
+    response_model=AvatarCreated,
+    dependencies=[ApiKeyGuard],
+    responses=error_responses(401, 403, 413, 422),
+    summary="Create an avatar from the files of a `mien fit` bundle",
+)
+async def create_avatar_from_bundle(
+    services: ServicesDep,
+    files: Annotated[
+        list[UploadFile],
+        File(
+            description=(
+                "the bundle's files, each under its own file name (texture.png, closed.png, "
+                "pupil.png, eyeball.png, pupil_mask.png, hole_mask.png, uvset.json, avatar.json, "
+                "optionally wrinkles.png)"
+            )
+        ),
+    ],
+    name: Annotated[str | None, Form(min_length=1, max_length=64)] = None,
+) -> AvatarCreated:
+    by_name: dict[str, bytes] = {}
+    for up in files:
+        fname = PurePosixPath((up.filename or "").replace("\\", "/")).name
+        if not fname:
+            raise Unprocessable("every bundle file needs a file name", code="bad_bundle")
+        if fname in by_name:
+            raise Unprocessable(f"bundle file {fname} is given twice", code="bad_bundle")
+        by_name[fname] = await up.read()
+    fitted = await _work(
+        services, images.load_bundle, by_name, name=name, max_pixels=services.settings.max_pixels
+    )
+    return await _store_new(services, fitted, str(fitted.meta.get("name") or "avatar")[:64])
+
+
+@router.get("", response_model=AvatarList, responses=error_responses(422))
+async def list_avatars(
+    store: StoreDep,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
+) -> AvatarList:
+    recs = await store.list_avatars(limit=limit, offset=offset)
+    return AvatarList(avatars=[avatar_out(r) for r in recs])
+
+
+@router.get("/{avatar_id}", response_model=Avatar, responses=error_responses(404, 422))
+async def get_avatar(avatar_id: AvatarId, store: StoreDep) -> Avatar:
+    rec = await store.get_avatar(avatar_id)
+    if rec is None:
+        raise NotFound(f"no avatar {avatar_id!r}")
+    return avatar_out(rec)
+
+
+@router.delete(
+    "/{avatar_id}",
+    status_code=204,
+    response_class=Response,
+    responses=error_responses(401, 403, 404, 422),
+)
+async def delete_avatar(avatar_id: OwnedAvatar, store: StoreDep) -> Response:
+    if not await store.delete_avatar(avatar_id):
+        raise NotFound(f"no avatar {avatar_id!r}")
+    return Response(status_code=204)
+
+
+@router.get(
+    "/{avatar_id}/uvset",
+    response_model=dict[str, Any],
+    responses=error_responses(404, 422),
+    summary="The avatar's fitted UV set",
+)
+async def get_uvset(avatar_id: AvatarId, store: StoreDep) -> dict[str, Any]:
+    rec = await store.get_avatar(avatar_id)
+    if rec is None:
+        raise NotFound(f"no avatar {avatar_id!r}")
+    return rec.uvset
+
+
+@router.put(
+    "/{avatar_id}/uvset",
+    response_model=dict[str, Any],
+    responses=error_responses(401, 403, 404, 413, 422),
+    summary="Replace the UV set (validated against the mesh)",
+)
+async def put_uvset(
+    avatar_id: OwnedAvatar,
+    store: StoreDep,
+    uvset: Annotated[dict[str, Any], Body(description="a mien-uvset document")],
+) -> dict[str, Any]:
+    normalised, data = images.uvset_file(uvset)
+    rec = await store.replace_files(avatar_id, {"uvset.json": data}, uvset=normalised)
+    if rec is None:
+        raise NotFound(f"no avatar {avatar_id!r}")
+    return rec.uvset
+
+
+@router.put(
+    "/{avatar_id}/images/{image}",
+    response_model=Avatar,
+    responses=error_responses(401, 403, 404, 413, 422),
+    summary="Replace the eyes-closed image, a mask or the wrinkle image",
+)
+async def put_image(
+    avatar_id: OwnedAvatar,
+    image: ImageName,
+    services: ServicesDep,
+    file: Annotated[UploadFile, File(description="PNG or JPEG at the texture's size")],
+) -> Avatar:
+    store = services.store
+    rec = await store.get_avatar(avatar_id)
+    if rec is None:
+        raise NotFound(f"no avatar {avatar_id!r}")
+    texture = await store.blob(rec.files["texture.png"])
+    if texture is None:
+        raise NotFound(f"avatar {avatar_id!r} has lost its texture")
+    data = await file.read()
+    changed = await _work(
+        services,
+        images.replace_image,
+        image.value,
+        data,
+        texture_png=texture.data,
+        size=rec.texture_size,
+        max_pixels=services.settings.max_pixels,
+    )
+    new = await store.replace_files(avatar_id, changed)
+    if new is None:
+        raise NotFound(f"no avatar {avatar_id!r}")
+    return avatar_out(new)

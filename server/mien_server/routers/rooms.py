@@ -1,0 +1,162 @@
+"""/api/rooms: create (returns the room key once and an invite link), list, get; mint
+invites (room key) and join tokens (room key or invite). A join token names the room and
+only those avatars whose owner tokens were presented; the websocket accepts nothing else.
+
+    room key  --POST /api/rooms/{id}/invites-->  invite token (in the link /#room=&invite=)
+    room key or invite + owner tokens  --POST /api/rooms/{id}/tokens-->  join token
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+
+from mien_server import auth
+from mien_server.api_models import (
+    Invite,
+    JoinToken,
+    Room,
+    RoomCreated,
+    RoomIn,
+    TokenRequest,
+    error_responses,
+)
+from mien_server.deps import ApiKeyGuard, RoomId, RoomKey, Services, ServicesDep, StoreDep
+from mien_server.errors import Forbidden, NotFound, Unauthorized
+from mien_server.store import RoomRecord
+
+router = APIRouter(prefix="/api/rooms", tags=["rooms"])
+
+INVITE_TTL_S = 7 * 24 * 3600
+
+
+def invite_link(services: Services, room_id: str, token: str) -> str:
+    return f"{services.settings.base_url()}/#room={room_id}&invite={token}"
+
+
+def make_invite(services: Services, room_id: str, now: float | None = None) -> Invite:
+    now = time.time() if now is None else now
+    token = auth.sign(services.secret, "invite", room_id, ttl_s=INVITE_TTL_S, now=now)
+    return Invite(
+        invite_token=token,
+        invite_url=invite_link(services, room_id, token),
+        expires=int(now + INVITE_TTL_S),
+    )
+
+
+async def _room_out(services: Services, rec: RoomRecord) -> Room:
+    lib = await services.store.library()
+    return Room(
+        id=rec.id,
+        name=rec.name,
+        max_members=rec.max_members,
+        library_version=lib.version,
+        created=rec.created,
+    )
+
+
+@router.post(
+    "",
+    status_code=201,
+    response_model=RoomCreated,
+    dependencies=[ApiKeyGuard],
+    responses=error_responses(401, 403, 413, 422),
+)
+async def create_room(body: RoomIn, services: ServicesDep) -> RoomCreated:
+    cap = services.settings.max_members_per_room
+    rec, key = await services.store.create_room(body.name, min(body.max_members or cap, cap))
+    inv = make_invite(services, rec.id)
+    return RoomCreated(
+        **(await _room_out(services, rec)).model_dump(),
+        room_key=key,
+        invite_token=inv.invite_token,
+        invite_url=inv.invite_url,
+    )
+
+
+@router.get("", response_model=list[Room], responses=error_responses(422))
+async def list_rooms(
+    services: ServicesDep,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
+) -> list[Room]:
+    recs = await services.store.list_rooms(limit=limit, offset=offset)
+    return [await _room_out(services, r) for r in recs]
+
+
+@router.get("/{room_id}", response_model=Room, responses=error_responses(404, 422))
+async def get_room(room_id: RoomId, services: ServicesDep) -> Room:
+    rec = await services.store.get_room(room_id)
+    if rec is None:
+        raise NotFound(f"no room {room_id!r}")
+    return await _room_out(services, rec)
+
+
+async def _check_room_key(store: StoreDep, room_id: str, key: str | None) -> None:
+    if await store.get_room(room_id) is None:
+        raise NotFound(f"no room {room_id!r}")
+    if not key:
+        raise Unauthorized(
+            "this needs the room key in header 'X-Room-Key'", code="room_key_required"
+        )
+    if not await store.room_key_matches(room_id, key):
+        raise Forbidden(f"that is not the key of room {room_id!r}", code="bad_room_key")
+
+
+@router.post(
+    "/{room_id}/invites",
+    status_code=201,
+    response_model=Invite,
+    responses=error_responses(401, 403, 404, 422),
+    summary="Mint an invite link",
+)
+async def create_invite(room_id: RoomId, services: ServicesDep, room_key: RoomKey = None) -> Invite:
+    await _check_room_key(services.store, room_id, room_key)
+    return make_invite(services, room_id)
+
+
+@router.post(
+    "/{room_id}/tokens",
+    status_code=201,
+    response_model=JoinToken,
+    responses=error_responses(401, 403, 404, 413, 422),
+    summary="Mint a join token for the avatars whose owner tokens are given",
+)
+async def create_join_token(
+    room_id: RoomId, body: TokenRequest, services: ServicesDep, room_key: RoomKey = None
+) -> JoinToken:
+    store = services.store
+    if await store.get_room(room_id) is None:
+        raise NotFound(f"no room {room_id!r}")
+    if room_key:
+        await _check_room_key(store, room_id, room_key)
+    elif body.invite:
+        try:
+            claims = auth.verify(services.secret, body.invite, kind="invite")
+        except auth.TokenError as e:
+            raise Forbidden(f"invite: {e}", code=f"invite_{e.code}") from None
+        if claims.room != room_id:
+            raise Forbidden(
+                f"the invite is for room {claims.room!r}, not {room_id!r}", code="invite_wrong_room"
+            )
+    else:
+        raise Unauthorized(
+            "this needs the room key (header 'X-Room-Key') or an invite token (body 'invite')",
+            code="room_key_required",
+        )
+    ids: list[str] = []
+    for claim in body.avatars:
+        match = await store.owner_matches(claim.id, claim.owner_token)
+        if match is None:
+            raise NotFound(f"no avatar {claim.id!r}")
+        if not match:
+            raise Forbidden(f"that is not the owner token of avatar {claim.id!r}", code="not_owner")
+        if claim.id not in ids:
+            ids.append(claim.id)
+    cap = services.settings.join_token_ttl_s
+    ttl = min(body.ttl_s or cap, cap)
+    now = time.time()
+    token = auth.sign(services.secret, "join", room_id, ids, ttl_s=ttl, now=now)
+    return JoinToken(token=token, room=room_id, avatars=ids, expires=int(now + ttl))

@@ -1,0 +1,284 @@
+"""Fixtures for server tests: a real uvicorn on an ephemeral port, run with the very
+options ``mien serve`` uses (``uvicorn_config``), either in a thread of this process
+(``server_factory`` / ``live_server``) or as a separate ``mien serve`` process
+(``spawn_server``, for kill -9 and restart tests). Plus the sample portraits and a fitted
+bundle, made once per session."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+import uvicorn
+from PIL import Image
+
+from mien_server.commands import uvicorn_config
+from mien_server.settings import Settings
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests" / "face"))
+from portraits import (  # noqa: E402
+    ASTRONAUT,
+    ASTRONAUT_NOSE,
+    ASTRONAUT_PUPILS,
+    HOPPER,
+    HOPPER_NOSE,
+    HOPPER_PUPILS,
+)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def db_counts(db: Path) -> dict[str, int]:
+    """Rows per table, read straight from the SQLite file (not through the server)."""
+    con = sqlite3.connect(db)
+    try:
+        return {
+            t: con.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
+            for t in ("avatars", "blobs", "avatar_files", "rooms", "expressions")
+        }
+    finally:
+        con.close()
+
+
+@dataclass
+class LiveServer:
+    """uvicorn serving ``create_app(settings)`` in a background thread."""
+
+    settings: Settings
+    server: uvicorn.Server | None = None
+    thread: threading.Thread | None = None
+    sock: socket.socket | None = field(default=None, repr=False)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.settings.host}:{self.settings.port}"
+
+    @property
+    def ws_url(self) -> str:
+        return f"ws://{self.settings.host}:{self.settings.port}"
+
+    @property
+    def db(self) -> Path:
+        return self.settings.sqlite_path()
+
+    @property
+    def app(self) -> Any:
+        assert self.server is not None
+        return self.server.config.app
+
+    def counts(self) -> dict[str, int]:
+        return db_counts(self.db)
+
+    def client(self, **kw: Any) -> httpx.Client:
+        return httpx.Client(base_url=self.url, timeout=30.0, **kw)
+
+    def start(self) -> LiveServer:
+        # Bind first, so the port is known before the app is built (links, Origin check).
+        sock = socket.socket()
+        sock.bind((self.settings.host, self.settings.port))
+        sock.listen(128)
+        self.settings = self.settings.model_copy(update={"port": sock.getsockname()[1]})
+        self.sock = sock
+        self.server = uvicorn.Server(uvicorn_config(self.settings, log_level="warning"))
+        self.thread = threading.Thread(
+            target=self.server.run,
+            kwargs={"sockets": [sock]},
+            daemon=True,
+            name=f"uvicorn:{self.settings.port}",
+        )
+        self.thread.start()
+        deadline = time.monotonic() + 20
+        while not self.server.started:
+            if not self.thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("uvicorn did not start")
+            time.sleep(0.02)
+        return self
+
+    def stop(self) -> None:
+        if self.server is not None and self.thread is not None:
+            self.server.should_exit = True
+            self.thread.join(15)
+            assert not self.thread.is_alive(), "uvicorn did not stop"
+        if self.sock is not None:
+            self.sock.close()
+        self.server = self.thread = self.sock = None
+
+
+@pytest.fixture
+def server_factory(tmp_path: Path) -> Iterator[Callable[..., LiveServer]]:
+    """``start(data_dir=None, **settings)`` -> a started LiveServer; all stopped after."""
+    started: list[LiveServer] = []
+
+    def start(data_dir: Path | None = None, **overrides: Any) -> LiveServer:
+        settings = Settings(
+            host="127.0.0.1",
+            port=0,
+            data_dir=data_dir or tmp_path / f"data{len(started)}",
+            **overrides,
+        )
+        srv = LiveServer(settings).start()
+        started.append(srv)
+        return srv
+
+    yield start
+    for srv in started:
+        srv.stop()
+
+
+@pytest.fixture(scope="module")
+def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """One server per test module, default settings, its own data folder."""
+    data = tmp_path_factory.mktemp("live")
+    srv = LiveServer(Settings(host="127.0.0.1", port=0, data_dir=data)).start()
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture
+def client(live_server: LiveServer) -> Iterator[httpx.Client]:
+    with live_server.client() as c:
+        yield c
+
+
+@dataclass
+class ServerProcess:
+    """``mien serve`` as a child process (the real command line)."""
+
+    data_dir: Path
+    port: int
+    proc: subprocess.Popen[bytes]
+    log: Path
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def wait_ready(self, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"mien serve exited: {self.log.read_text()[-2000:]}")
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(self.url + "/healthz", timeout=1.0).status_code == 200:
+                    return
+            time.sleep(0.1)
+        raise RuntimeError(f"mien serve did not become ready: {self.log.read_text()[-2000:]}")
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(10)
+
+    def terminate(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+@pytest.fixture
+def spawn_server(tmp_path: Path) -> Iterator[Callable[..., ServerProcess]]:
+    """``spawn(data_dir, **env)`` -> a ready ``mien serve`` child; all ended after."""
+    children: list[ServerProcess] = []
+
+    def spawn(data_dir: Path, **env: str) -> ServerProcess:
+        port = free_port()
+        log = tmp_path / f"serve{len(children)}.log"
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "mien_face.cli",
+                "serve",
+                "--port",
+                str(port),
+                "--data",
+                str(data_dir),
+            ],
+            stdout=log.open("wb"),
+            stderr=subprocess.STDOUT,
+            env={**os.environ, **{f"MIEN_{k.upper()}": v for k, v in env.items()}},
+        )
+        child = ServerProcess(data_dir, port, proc, log)
+        children.append(child)
+        child.wait_ready()
+        return child
+
+    yield spawn
+    for child in children:
+        child.terminate()
+
+
+# -- sample images -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Portrait:
+    data: bytes
+    pupils: tuple[float, float, float, float]
+    nose: tuple[float, float]
+    size: tuple[int, int]
+    media_type: str
+
+    @property
+    def pupils_text(self) -> str:
+        return ",".join(f"{v:g}" for v in self.pupils)
+
+    @property
+    def nose_text(self) -> str:
+        return ",".join(f"{v:g}" for v in self.nose)
+
+
+def _portrait(path: Path, pupils: Any, nose: Any, media_type: str) -> Portrait:
+    data = path.read_bytes()
+    with Image.open(io.BytesIO(data)) as im:
+        size = im.size
+    return Portrait(data, pupils, nose, size, media_type)
+
+
+@pytest.fixture(scope="session")
+def astronaut() -> Portrait:
+    return _portrait(ASTRONAUT, ASTRONAUT_PUPILS, ASTRONAUT_NOSE, "image/png")
+
+
+@pytest.fixture(scope="session")
+def hopper() -> Portrait:
+    return _portrait(HOPPER, HOPPER_PUPILS, HOPPER_NOSE, "image/jpeg")
+
+
+@pytest.fixture(scope="session")
+def astronaut_bundle(astronaut: Portrait) -> dict[str, bytes]:
+    """The files ``mien fit`` writes for the astronaut."""
+    from mien_face.bundle import make_bundle
+    from mien_face.images import load_image
+
+    return make_bundle(
+        load_image(astronaut.data), astronaut.pupils, nose=astronaut.nose, name="astronaut"
+    ).files()
+
+
+def png_bytes(size: tuple[int, int], mode: str = "L", colour: Any = 0) -> bytes:
+    buf = io.BytesIO()
+    Image.new(mode, size, colour).save(buf, format="PNG")
+    return buf.getvalue()
