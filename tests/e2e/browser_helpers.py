@@ -1,0 +1,185 @@
+"""Helpers for the browser tests: a real mien server in its own process on an ephemeral
+port (stoppable and restartable on the same port and data folder), Debian's Chromium
+through Playwright with WebGL 2 on SwiftShader, and the REST calls that make avatars,
+rooms and join tokens. In CI (``CI=true``) a missing browser is a failure; elsewhere the
+tests skip and say why."""
+
+from __future__ import annotations
+
+import base64
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+]
+SECRET = "browser-tests-secret-0123456789abcdef"
+BUNDLE_FILES = ("texture.png", "closed.png", "pupil.png", "eyeball.png", "pupil_mask.png",
+                "hole_mask.png", "uvset.json", "avatar.json", "wrinkles.png")
+
+_SERVE = """
+import sys, uvicorn
+from mien_server.app import create_app
+from mien_server.settings import Settings
+s = Settings(data_dir=sys.argv[1], host="127.0.0.1", port=int(sys.argv[2]), secret=sys.argv[3],
+             tick_hz=float(sys.argv[4]))
+uvicorn.run(create_app(s), host=s.host, port=s.port, log_level="warning", ws="websockets")
+"""
+
+
+def in_ci() -> bool:
+    return os.environ.get("CI", "").lower() == "true"
+
+
+def need(condition: bool, reason: str) -> None:
+    """Fail in CI, skip (printing the reason) elsewhere, when ``condition`` is false."""
+    if condition:
+        return
+    if in_ci():
+        pytest.fail(f"CI=true but {reason}")
+    print(f"SKIP: {reason}", file=sys.stderr)
+    pytest.skip(reason)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class ServerProcess:
+    """``mien_server.app.create_app`` under uvicorn in a child process."""
+
+    def __init__(self, data_dir: Path, port: int | None = None, tick_hz: float = 30.0) -> None:
+        self.data_dir = data_dir
+        self.port = port or free_port()
+        self.tick_hz = tick_hz
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.log = data_dir / "server.log"
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self, timeout_s: float = 30.0) -> None:
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        out = open(self.log, "ab")  # noqa: SIM115 - handed to the child
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _SERVE, str(self.data_dir), str(self.port), SECRET,
+             str(self.tick_hz)],
+            stdout=out, stderr=subprocess.STDOUT,
+        )
+        out.close()
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited: {self.log.read_text()[-2000:]}")
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        raise TimeoutError(f"server did not answer within {timeout_s}s")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self.proc = None
+
+
+@contextmanager
+def running_server(data_dir: Path, tick_hz: float = 30.0) -> Iterator[ServerProcess]:
+    srv = ServerProcess(data_dir, tick_hz=tick_hz)
+    srv.start()
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def launch_browser(playwright: Any) -> Any:
+    need(Path(CHROMIUM).exists(), f"{CHROMIUM} is missing (apt-get install chromium)")
+    return playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+
+
+def playwright_or_skip() -> Any:
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        need(False, "the Python package 'playwright' is not installed")
+        raise
+    return sync_playwright
+
+
+def open_page(browser: Any, url: str) -> Any:
+    """A page at ``url`` whose console errors and page errors are collected in .mien_logs."""
+    page = browser.new_page(viewport={"width": 1200, "height": 900})
+    logs: list[str] = []
+    page.on("console", lambda m: logs.append(f"{m.type}: {m.text}"))
+    page.on("pageerror", lambda e: logs.append(f"pageerror: {e}"))
+    page.mien_logs = logs
+    page.goto(url)
+    page.wait_for_function("window.mienTest !== undefined", timeout=30_000)
+    return page
+
+
+# -- REST -------------------------------------------------------------------------------
+
+
+def upload_bundle(base: str, bundle_dir: Path, name: str | None = None) -> dict[str, Any]:
+    """POST a bundle folder to /api/avatars/bundle; the created avatar (with owner_token)."""
+    files = [("files", (n, (bundle_dir / n).read_bytes(), "application/octet-stream"))
+             for n in BUNDLE_FILES if (bundle_dir / n).exists()]
+    data = {"name": name} if name else {}
+    r = httpx.post(f"{base}/api/avatars/bundle", files=files, data=data, timeout=60)
+    r.raise_for_status()
+    out: dict[str, Any] = r.json()
+    return out
+
+
+def create_room(base: str, name: str, max_members: int | None = None) -> dict[str, Any]:
+    body: dict[str, Any] = {"name": name}
+    if max_members is not None:
+        body["max_members"] = max_members
+    r = httpx.post(f"{base}/api/rooms", json=body, timeout=10)
+    r.raise_for_status()
+    out: dict[str, Any] = r.json()
+    return out
+
+
+def room_link(base: str, room: dict[str, Any]) -> str:
+    """The web client's invite link for ``room`` on this server."""
+    return f"{base}/#room={room['id']}&invite={room['invite_token']}"
+
+
+def decode_pixels(b64: str, size: int) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(b64), np.uint8).reshape(size, size, 4)
+
+
+def copy_bundle(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst, dirs_exist_ok=True)
+    return dst
