@@ -32,8 +32,17 @@ CHROMIUM_ARGS = [
     "--no-first-run",
 ]
 SECRET = "browser-tests-secret-0123456789abcdef"
-BUNDLE_FILES = ("texture.png", "closed.png", "pupil.png", "eyeball.png", "pupil_mask.png",
-                "hole_mask.png", "uvset.json", "avatar.json", "wrinkles.png")
+BUNDLE_FILES = (
+    "texture.png",
+    "closed.png",
+    "pupil.png",
+    "eyeball.png",
+    "pupil_mask.png",
+    "hole_mask.png",
+    "uvset.json",
+    "avatar.json",
+    "wrinkles.png",
+)
 
 _SERVE = """
 import sys, uvicorn
@@ -83,9 +92,17 @@ class ServerProcess:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         out = open(self.log, "ab")  # noqa: SIM115 - handed to the child
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", _SERVE, str(self.data_dir), str(self.port), SECRET,
-             str(self.tick_hz)],
-            stdout=out, stderr=subprocess.STDOUT,
+            [
+                sys.executable,
+                "-c",
+                _SERVE,
+                str(self.data_dir),
+                str(self.port),
+                SECRET,
+                str(self.tick_hz),
+            ],
+            stdout=out,
+            stderr=subprocess.STDOUT,
         )
         out.close()
         deadline = time.monotonic() + timeout_s
@@ -152,8 +169,11 @@ def open_page(browser: Any, url: str) -> Any:
 
 def upload_bundle(base: str, bundle_dir: Path, name: str | None = None) -> dict[str, Any]:
     """POST a bundle folder to /api/avatars/bundle; the created avatar (with owner_token)."""
-    files = [("files", (n, (bundle_dir / n).read_bytes(), "application/octet-stream"))
-             for n in BUNDLE_FILES if (bundle_dir / n).exists()]
+    files = [
+        ("files", (n, (bundle_dir / n).read_bytes(), "application/octet-stream"))
+        for n in BUNDLE_FILES
+        if (bundle_dir / n).exists()
+    ]
     data = {"name": name} if name else {}
     r = httpx.post(f"{base}/api/avatars/bundle", files=files, data=data, timeout=60)
     r.raise_for_status()

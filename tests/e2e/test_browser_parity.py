@@ -26,13 +26,14 @@ from browser_helpers import (
     running_server,
     upload_bundle,
 )
+from PIL import Image, ImageDraw
+
 from mien_face import animation
 from mien_face.bundle import Bundle, make_bundle
 from mien_face.images import load_image
 from mien_face.render.context import create_context
 from mien_face.render.renderer import FaceRenderer
 from mien_face.synthetic import make_face
-from PIL import Image, ImageDraw
 
 pytestmark = [pytest.mark.browser, pytest.mark.gl, pytest.mark.slow]
 
@@ -46,8 +47,10 @@ ASTRONAUT_NOSE = (224.0, 126.0)
 
 STATES: dict[str, dict[str, Any]] = {
     "neutral": {},
-    **{name: {"expressions": {name: 1.0}} for name in
-       ("melancholy", "surprise", "fear", "happy", "disgust", "anger", "cunning")},
+    **{
+        name: {"expressions": {name: 1.0}}
+        for name in ("melancholy", "surprise", "fear", "happy", "disgust", "anger", "cunning")
+    },
     "happy_surprise_blend": {"expressions": {"happy": 0.6, "surprise": 0.4}},
     "blink": {"eyes": [1.0, 1.0]},
     "half_closed": {"eyes": [0.6, 0.6]},
@@ -70,8 +73,11 @@ def _wrinkles(size: tuple[int, int]) -> Image.Image:
         y = h * (0.18 + 0.025 * k)
         d.line((w * 0.3, y, w * 0.7, y + 4), fill=(90, 50, 40, 200), width=3)
     for sx in (0.33, 0.67):
-        d.line((w * sx, h * 0.55, w * (sx + (0.05 if sx < 0.5 else -0.05)), h * 0.68),
-               fill=(100, 60, 50, 180), width=4)
+        d.line(
+            (w * sx, h * 0.55, w * (sx + (0.05 if sx < 0.5 else -0.05)), h * 0.68),
+            fill=(100, 60, 50, 180),
+            width=4,
+        )
     return im
 
 
@@ -82,11 +88,13 @@ def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("bundles")
     photo = load_image(Path(skimage.__file__).parent / "data" / "astronaut.png")
     make_bundle(photo, ASTRONAUT_PUPILS, nose=ASTRONAUT_NOSE, name="astronaut").write(
-        root / "astronaut")
+        root / "astronaut"
+    )
     im, pupils, nose = make_face(5)
     closed, _, _ = make_face(5, closed=True)
-    make_bundle(im, pupils, nose=nose, eyes_closed=closed, wrinkles=_wrinkles(im.size),
-                name="synthetic-5").write(root / "synthetic")
+    make_bundle(
+        im, pupils, nose=nose, eyes_closed=closed, wrinkles=_wrinkles(im.size), name="synthetic-5"
+    ).write(root / "synthetic")
     return {"astronaut": root / "astronaut", "synthetic": root / "synthetic"}
 
 
@@ -134,7 +142,11 @@ def _row(lib: Any, st: dict[str, Any]) -> Any:
 
 @pytest.mark.parametrize("avatar", ["astronaut", "synthetic"])
 def test_browser_matches_python_renderer(
-    avatar: str, bundles: dict[str, Path], server: Any, page: Any, renderer: FaceRenderer,
+    avatar: str,
+    bundles: dict[str, Path],
+    server: Any,
+    page: Any,
+    renderer: FaceRenderer,
     tmp_path: Path,
 ) -> None:
     created = upload_bundle(server.url, bundles[avatar])
@@ -150,9 +162,13 @@ def test_browser_matches_python_renderer(
             if not masking and name not in ("neutral", "happy", "blink", "head_turn"):
                 continue
             label = name if masking else f"{name} (no masks)"
-            js = decode_pixels(page.evaluate(
-                "([s, o]) => mienTest.render(s, o)",
-                [st, {"size": SIZE, "masking": masking, "handle": avatar}]), SIZE)
+            js = decode_pixels(
+                page.evaluate(
+                    "([s, o]) => mienTest.render(s, o)",
+                    [st, {"size": SIZE, "masking": masking, "handle": avatar}],
+                ),
+                SIZE,
+            )
             py = np.asarray(renderer.render_state(gpu, _row(renderer.lib, st), masking=masking))
             assert js[..., 3].mean() > 60, f"{label}: the browser drew (almost) nothing"
             mae = np.abs(js.astype(float) - py.astype(float)).mean(axis=(0, 1))
@@ -161,16 +177,20 @@ def test_browser_matches_python_renderer(
             if name != "neutral":
                 assert changed.sum() > 50, f"{label}: the state hardly changes the face"
                 effect = np.abs(py[changed].astype(float) - neutral[changed]).mean()
-                ratios[label] = float(np.abs(js[changed].astype(float) - py[changed]).mean()
-                                      / effect)
+                ratios[label] = float(
+                    np.abs(js[changed].astype(float) - py[changed]).mean() / effect
+                )
             worst = max(worst, float(mae.max()))
             if mae.max() > TOLERANCE:
                 Image.fromarray(np.concatenate([js, py], axis=1)).save(
-                    tmp_path / f"{label.replace(' ', '_')}.png")
+                    tmp_path / f"{label.replace(' ', '_')}.png"
+                )
     gpu.release()
-    lines = [f"{k:30s} MAE R,G,B,A = {', '.join(f'{v:.3f}' for v in m)}"
-             + (f"   changed-region error/effect {ratios[k]:.3f}" if k in ratios else "")
-             for k, m in report.items()]
+    lines = [
+        f"{k:30s} MAE R,G,B,A = {', '.join(f'{v:.3f}' for v in m)}"
+        + (f"   changed-region error/effect {ratios[k]:.3f}" if k in ratios else "")
+        for k, m in report.items()
+    ]
     print(f"\n{avatar}: pixel parity (1/255 units, {SIZE}x{SIZE})\n" + "\n".join(lines))
     bad = {k: m.round(3).tolist() for k, m in report.items() if m.max() > TOLERANCE}
     assert not bad, f"MAE above {TOLERANCE}/255 for {bad} (side-by-side images in {tmp_path})"
