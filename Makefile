@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 # Serve the demo on the embedded defaults (falls back to the contact sheet
 # while the server is not installed).
 run: $(STAMP)
-	$(BIN)/python -m mien_face.demo
+	$(BIN)/python -m mien_face.demo && echo "contact sheets in out/ (the server demo comes with mien_server)"
 
 test: $(STAMP) lint typecheck pytest nodetest
 
@@ -33,7 +33,7 @@ nodetest:
 	@if [ -d client_web/test ]; then node --test client_web/test/; else echo "no client_web tests yet"; fi
 
 sheet: $(STAMP)
-	$(BIN)/python -m mien_face.demo --sheet-only
+	$(BIN)/python -m mien_face.demo --docs
 
 bench: $(STAMP)
 	$(BIN)/python bench/engine_bench.py

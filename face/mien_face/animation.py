@@ -72,10 +72,14 @@ def advance(current: F64, target: F64, dt: float, lib_rates: F64, gaze_speed: F6
     """
     if dt < 0:
         raise ValueError("dt must not be negative")
-    decay = np.broadcast_to(np.exp(-lib_rates * dt), current.shape).copy()
     e = current.shape[1] - len(EXTRA)
-    decay[:, e + 2 : e + 4] = np.exp(-np.asarray(gaze_speed, dtype=np.float64) * dt)[:, None]
-    out: F64 = target + (current - target) * decay
+    decay = np.exp(-np.nan_to_num(lib_rates) * dt)
+    out: F64 = current - target
+    out *= decay
+    out += target
+    g = slice(e + 2, e + 4)
+    gd = np.exp(-np.asarray(gaze_speed, dtype=np.float64) * dt)[:, None]
+    out[:, g] = target[:, g] + (current[:, g] - target[:, g]) * gd
     return out
 
 
@@ -97,14 +101,15 @@ class Geometry:
 
 
 class Evaluator:
-    """Turns states into geometry for one library. Precomputes the (E+2, M*2) matrix over
-    the M vertices that any cue moves, so evaluation is one small matrix product."""
+    """Turns states into geometry for one library. Precomputes the (E+2, V*2) matrix of
+    every expression's and eyelid's displacement, so evaluation is one matrix product
+    plus the base UVs: no per-avatar or per-expression loop."""
 
     def __init__(self, lib: ExpressionLibrary) -> None:
         self.lib = lib
         stacked = np.concatenate([lib.displacement, lib.eyelids])  # (E+2, V, 2)
         self.moving = np.flatnonzero(np.abs(stacked).sum(axis=(0, 2)) > 0)
-        self.matrix = stacked[:, self.moving, :].reshape(stacked.shape[0], -1)
+        self.matrix = stacked.reshape(stacked.shape[0], -1)
         self._m32 = self.matrix.astype(np.float32)
 
     def evaluate(
@@ -116,20 +121,24 @@ class Evaluator:
         dtype: type[np.floating] = np.float64,
     ) -> Geometry:
         """``states`` (N, F); ``base_uv`` (V, 2) shared or (N, V, 2) per avatar; ``ipd_uv``
-        (2,) or (N, 2): the avatar's interpupillary distance in u and v units."""
+        (2,) shared or (N, 2): the avatar's interpupillary distance in u and v units."""
         lib = self.lib
         e = lib.count
         n = states.shape[0]
         w = states[:, :e]
         eyes = states[:, e : e + 2]
-        coeffs = np.concatenate([w, eyes], axis=1)
+        coeffs = np.concatenate([w, eyes], axis=1).astype(dtype, copy=False)
         m = self._m32 if dtype == np.float32 else self.matrix
-        delta = (coeffs.astype(dtype, copy=False) @ m).reshape(n, -1, 2)
-        ipd = np.asarray(ipd_uv, dtype=dtype).reshape(-1, 1, 2)
+        ipd = np.asarray(ipd_uv, dtype=dtype)
         base = np.asarray(base_uv, dtype=dtype)
-        uv = np.empty((n, base.shape[-2], 2), dtype=dtype)
-        uv[...] = base
-        uv[:, self.moving, :] += delta * ipd
+        v = base.shape[-2]
+        if ipd.ndim == 1:
+            # One interpupillary distance for all: fold it into the matrix.
+            uv = coeffs @ (m * np.tile(ipd, v))
+        else:
+            uv = coeffs @ m
+            uv.reshape(n, v, 2)[...] *= ipd[:, None, :]
+        uv += base.reshape(-1, v * 2) if base.ndim == 3 else base.reshape(v * 2)
         tx, ty = lib.gaze_travel
         ipd2 = np.asarray(ipd_uv, dtype=np.float64).reshape(-1, 2)
         # Pupils seen to move right by d: the pupil layer samples d to the left.
@@ -140,7 +149,7 @@ class Evaluator:
         swell = np.clip(w @ lib.swell, 0.0, 2.0)
         wrinkle = np.clip(states[:, e + 7] + w @ lib.wrinkle, 0.0, 1.0)
         return Geometry(
-            uv=uv,
+            uv=uv.reshape(n, v, 2),
             pupil_offset=offset,
             closed=closed,
             swell=swell,
