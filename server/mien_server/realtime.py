@@ -1,0 +1,426 @@
+"""The realtime side's facade: ``Realtime(settings, directory, secret=...)`` owns the
+rooms of this node, their tick loops, the connection limits and the metrics, and gives
+``create_app`` a router (``/ws``), ``start``/``stop`` and ``metrics_text``. Room logic is
+in ``room`` (no I/O), byte moving in ``ws``; this module joins them to time and sockets.
+
+A room's tick: updates are merged into the room as they arrive; the first one wakes the
+room's task, which flushes at once when the last frame is at least one tick period old
+(a lone update goes out immediately) and otherwise at the end of the period (a busy room
+sends one frame per tick). One flush = one ``encode_room_frame`` whose bytes are written
+to every member whose socket can take it now; a member that cannot is skipped and later
+gets a Snapshot (latest state wins)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from dataclasses import dataclass
+from urllib.parse import urlsplit
+
+from fastapi import APIRouter
+from starlette.routing import WebSocketRoute
+
+from mien_protocol.codec import PROTOCOL_VERSION, decode, decode_control, encode, encode_control
+from mien_protocol.errors import CloseCode, ProtocolError
+from mien_protocol.messages import (
+    ErrorMessage,
+    Hello,
+    Ping,
+    Pong,
+    SnapshotRequest,
+    StateUpdate,
+)
+
+from .auth import Claims, TokenError, verify
+from .backplane import (
+    AvatarJoined,
+    AvatarLeft,
+    AvatarState,
+    Backplane,
+    Event,
+    InProcessBackplane,
+)
+from .directory import AvatarInfo, Directory, RoomInfo
+from .limits import ConnectionCounter, LimitExceeded, TokenBucket, Verdict
+from .metrics import Metrics
+from .room import Flush, Room, RoomError
+from .settings import Settings
+from .ws import Connection, Refusal, WsEndpoint
+
+__all__ = ["Realtime", "Refusal"]
+
+
+@dataclass(frozen=True, slots=True)
+class Ticket:
+    """An admitted handshake: checked token, room and avatars (before accept)."""
+
+    token: str
+    claims: Claims
+    room: RoomInfo
+    avatars: tuple[AvatarInfo, ...]
+    address: str
+
+
+class RoomRuntime:
+    """A Room with its tick task and its connections."""
+
+    def __init__(self, rt: Realtime, info: RoomInfo, epoch: int) -> None:
+        self.rt = rt
+        limit = min(rt.settings.max_members_per_room, info.max_members or 1 << 30)
+        self.room = Room(info.id, epoch, library_version=info.library_version, max_members=limit)
+        self.period = 1.0 / rt.settings.tick_hz
+        self.dirty = asyncio.Event()
+        self.first_change: float | None = None
+        self.last_flush = -1e9
+        m = rt.metrics
+        self.m_in = m.bytes_in.labels(info.id)
+        self.m_out = m.bytes_out.labels(info.id)
+        self.m_members = m.members.labels(info.id)
+        self.m_frames = m.frames.labels(info.id)
+        self.m_coalesced = m.coalesced.labels(info.id)
+        self.m_dropped = m.dropped.labels(info.id, "rate")
+        self.m_skipped = m.skipped.labels(info.id)
+        self.unsubscribe = rt.backplane.subscribe(rt.node, info.id, self.on_remote)
+        self.task = asyncio.create_task(self.run(), name=f"mien-room-{info.id}")
+
+    def changed(self) -> None:
+        if self.first_change is None:
+            self.first_change = time.perf_counter()
+            self.dirty.set()
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            await self.dirty.wait()
+            wait = self.last_flush + self.period - loop.time()
+            if wait > 0:
+                await asyncio.sleep(wait)
+            self.dirty.clear()
+            self.last_flush = loop.time()
+            await self.tick()
+            if self.room.behind:
+                self.dirty.set()  # retry catch-ups next tick
+
+    async def tick(self) -> None:
+        t0 = time.perf_counter()
+        flush = self.room.flush()
+        first, self.first_change = self.first_change, None
+        await self.deliver(flush)
+        t1 = time.perf_counter()
+        if flush is not None:
+            m = self.rt.metrics
+            m.tick.observe(t1 - t0)
+            self.m_frames.inc()
+            if first is not None:
+                m.flush_delay.observe(t1 - first)
+            if flush.updates:
+                m.avatar_bytes.observe(len(flush.frame) / flush.updates)
+
+    async def deliver(self, flush: Flush | None) -> None:
+        room = self.room
+        sent = skipped = 0
+        for conn in list(room.members):
+            assert isinstance(conn, Connection)
+            payloads = room.deliver(conn, flush, conn.writable())
+            if payloads:
+                sent += await conn.write(payloads)
+            elif flush is not None:
+                skipped += 1
+        if sent:
+            self.m_out.inc(sent)
+        if skipped:
+            self.m_skipped.inc(skipped)
+
+    async def catch_up(self, conn: Connection) -> None:
+        """Write what a member that is behind (or new) needs now, if its socket can take it."""
+        if conn in self.room.members:
+            payloads = self.room.deliver(conn, None, conn.writable())
+            if payloads:
+                self.m_out.inc(await conn.write(payloads))
+            if self.room.behind:
+                self.dirty.set()
+
+    def on_remote(self, event: Event) -> None:
+        room = self.room
+        if isinstance(event, AvatarState):
+            if room.update_remote(event.avatar_id, event.fields):
+                self.m_coalesced.inc()
+        elif isinstance(event, AvatarJoined):
+            room.seat_remote(event.avatar_id, event.assets)
+        elif isinstance(event, AvatarLeft):
+            room.unseat_remote(event.avatar_id)
+        self.changed()
+
+    def close(self) -> None:
+        self.unsubscribe()
+        self.task.cancel()
+        self.rt.metrics.forget_room(self.room.id)
+
+
+class Session:
+    """One joined connection: turns its messages into room operations."""
+
+    __slots__ = ("avatars", "bucket", "conn", "loop", "rt", "runtime")
+
+    def __init__(
+        self, rt: Realtime, runtime: RoomRuntime, conn: Connection, slots: tuple[int, ...]
+    ) -> None:
+        self.rt = rt
+        self.runtime = runtime
+        self.conn = conn
+        self.loop = asyncio.get_running_loop()
+        s = rt.settings
+        self.bucket = TokenBucket(s.rate_per_s, s.rate_burst, self.loop.time())
+        room = runtime.room
+        self.avatars = {slot: room.seats[slot].avatar_id for slot in slots}
+
+    async def on_binary(self, data: bytes) -> bool:
+        """Handle one binary message; True when the caller should yield (it was dropped)."""
+        rt = self.runtime
+        n = len(data)
+        rt.m_in.inc(n)
+        if n > self.rt.settings.max_frame_bytes:
+            raise Refusal(CloseCode.MESSAGE_TOO_BIG, f"message of {n} bytes is over the limit")
+        verdict = self.bucket.take(self.loop.time())
+        if verdict is not Verdict.ACCEPT:
+            if verdict is Verdict.CLOSE:
+                raise Refusal(CloseCode.RATE_LIMITED, "rate limited: too many messages")
+            rt.m_dropped.inc()
+            return True
+        try:
+            msg = decode(data)
+        except ProtocolError as e:
+            raise Refusal(e.code, e.message) from None
+        if isinstance(msg, StateUpdate):
+            try:
+                if rt.room.update(self.conn, msg.slot, msg.fields):
+                    rt.m_coalesced.inc()
+            except RoomError as e:
+                raise Refusal(e.code, e.message) from None
+            self.rt.metrics.update_bytes.observe(n)
+            rt.changed()
+            self.rt.backplane.publish(
+                self.rt.node, rt.room.id, AvatarState(self.avatars[msg.slot], msg.fields)
+            )
+        elif isinstance(msg, SnapshotRequest):
+            rt.room.resync(self.conn)
+            await rt.catch_up(self.conn)
+        elif isinstance(msg, Ping):
+            await self.conn.write([encode(Pong(msg.nonce))])
+        elif not isinstance(msg, Pong):
+            raise Refusal(CloseCode.PROTOCOL_ERROR, f"{type(msg).__name__} is server-to-client")
+        return False
+
+    async def on_text(self, text: str) -> bool:
+        self.runtime.m_in.inc(len(text))
+        try:
+            msg = decode_control(text)
+        except ProtocolError as e:
+            raise Refusal(e.code, e.message) from None
+        if isinstance(msg, ErrorMessage):
+            return False
+        raise Refusal(CloseCode.PROTOCOL_ERROR, f"unexpected {type(msg).__name__} message")
+
+
+class Realtime:
+    """Rooms, websockets, limits and metrics of one server node."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        directory: Directory,
+        *,
+        secret: str | None = None,
+        backplane: Backplane | None = None,
+        node: str = "local",
+    ) -> None:
+        key = secret if secret is not None else settings.secret
+        if not key:
+            raise ValueError("Realtime needs the token secret (secret=... or settings.secret)")
+        self.settings = settings
+        self.directory = directory
+        self.secret = key
+        self.node = node
+        self.backplane: Backplane = backplane if backplane is not None else InProcessBackplane()
+        self.metrics = Metrics()
+        self.counter = ConnectionCounter(
+            settings.max_connections_per_client, settings.max_connections
+        )
+        self.rooms: dict[str, RoomRuntime] = {}
+        self.connections: set[Connection] = set()
+        # Epochs fit one varint byte (1..127, SPEC 5.4) and differ from the last run's:
+        # they start from the clock (tenths of a second) and advance per room created.
+        self._epoch = int(time.time() * 10)
+        self._watchdog: asyncio.Task[None] | None = None
+        self._closing = False
+        self.router = APIRouter()
+        self.router.routes.append(WebSocketRoute("/ws", WsEndpoint(self)))
+
+    # -- lifecycle -----------------------------------------------------------------------
+
+    async def start(self) -> None:
+        self._closing = False
+        self._watchdog = asyncio.create_task(self._watch(), name="mien-send-watchdog")
+
+    async def stop(self) -> None:
+        self._closing = True
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._watchdog
+        for conn in list(self.connections):
+            await conn.close(CloseCode.SERVICE_RESTART, CloseCode.SERVICE_RESTART.reason)
+        for rr in list(self.rooms.values()):
+            rr.close()
+        self.rooms.clear()
+
+    def metrics_text(self) -> bytes:
+        self.metrics.connections.set(len(self.connections))
+        return self.metrics.text()
+
+    def count_close(self, code: int) -> None:
+        self.metrics.closed.labels(str(int(code))).inc()
+
+    async def _watch(self) -> None:
+        """Close members whose send buffer stays full past send_timeout_s (SLOW_CONSUMER):
+        abort, since a stalled peer would never read a close frame."""
+        timeout = self.settings.send_timeout_s
+        interval = min(1.0, timeout / 4)
+        loop = asyncio.get_running_loop()
+        while True:
+            await asyncio.sleep(interval)
+            now = loop.time()
+            for conn in list(self.connections):
+                if conn.buffered() == 0:
+                    conn.blocked_since = None
+                elif conn.blocked_since is None:
+                    conn.blocked_since = now
+                elif now - conn.blocked_since > timeout:
+                    self.count_close(CloseCode.SLOW_CONSUMER)
+                    conn.abort()
+
+    # -- handshake -------------------------------------------------------------------------
+
+    def origin_allowed(self, headers: dict[str, str]) -> bool:
+        origin = headers.get("origin")
+        if origin is None:
+            return True  # not a browser: the token decides
+        origin = origin.rstrip("/").lower()
+        allowed = {o.rstrip("/").lower() for o in self.settings.allowed_origins}
+        if self.settings.public_url:
+            u = urlsplit(self.settings.public_url)
+            allowed.add(f"{u.scheme}://{u.netloc}".lower())
+        if origin in allowed:
+            return True
+        host = headers.get("host", "").lower()
+        u = urlsplit(origin)
+        return bool(host) and u.scheme in ("http", "https") and u.netloc == host
+
+    async def admit(self, headers: dict[str, str], address: str, token: str) -> Ticket:
+        """Every check that can be made before accept. On success the connection is
+        counted (``release`` undoes it); raises Refusal otherwise."""
+        if self._closing:
+            raise Refusal(CloseCode.SERVICE_RESTART)
+        if not self.origin_allowed(headers):
+            raise Refusal(CloseCode.POLICY_VIOLATION, "origin not allowed", http_status=403)
+        try:
+            claims = verify(self.secret, token, kind="join")
+        except TokenError as e:
+            code = CloseCode.TOKEN_EXPIRED if e.code == "expired" else CloseCode.BAD_TOKEN
+            raise Refusal(code, str(e)) from None
+        try:
+            self.counter.acquire(address)
+        except LimitExceeded as e:
+            raise Refusal(CloseCode.TRY_AGAIN_LATER, str(e)) from None
+        try:
+            info = await self.directory.room(claims.room)
+            if info is None:
+                raise Refusal(CloseCode.UNKNOWN_ROOM, f"unknown room {claims.room[:64]}")
+            avatars = []
+            for avatar_id in claims.avatars:
+                a = await self.directory.avatar(avatar_id)
+                if a is None:
+                    raise Refusal(CloseCode.UNKNOWN_AVATAR, f"unknown avatar {avatar_id[:64]}")
+                avatars.append(a)
+            rr = self.rooms.get(info.id)
+            if rr is not None and len(rr.room.members) >= rr.room.max_members:
+                raise Refusal(CloseCode.ROOM_FULL, f"room full ({rr.room.max_members} members)")
+        except BaseException:
+            self.counter.release(address)
+            raise
+        return Ticket(token, claims, info, tuple(avatars), address)
+
+    def release(self, address: str) -> None:
+        self.counter.release(address)
+
+    async def join(self, conn: Connection, ticket: Ticket, hello_text: str | None) -> Session:
+        """After accept: check the Hello, seat the avatars, send Roster and Snapshot."""
+        try:
+            hello = decode_control(hello_text or "")
+        except ProtocolError as e:
+            raise Refusal(e.code, e.message) from None
+        if not isinstance(hello, Hello):
+            raise Refusal(CloseCode.PROTOCOL_ERROR, "the first message must be a hello")
+        if hello.version != PROTOCOL_VERSION:
+            raise Refusal(CloseCode.VERSION_UNSUPPORTED, f"version {hello.version} not spoken")
+        if hello.token and hello.token != ticket.token:
+            raise Refusal(CloseCode.BAD_TOKEN, "hello token differs from the URL's token")
+        for claim in hello.claims:
+            if claim.avatar_id not in ticket.claims.avatars:
+                raise Refusal(
+                    CloseCode.BAD_TOKEN, f"join token does not cover avatar {claim.avatar_id}"
+                )
+        if self._closing:
+            raise Refusal(CloseCode.SERVICE_RESTART)
+        rr = self.rooms.get(ticket.room.id)
+        if rr is None:
+            self._epoch += 1
+            rr = self.rooms[ticket.room.id] = RoomRuntime(self, ticket.room, self._epoch % 127 + 1)
+        try:
+            slots, displaced = rr.room.join(
+                conn, [(a.id, tuple(sorted(a.assets.items()))) for a in ticket.avatars]
+            )
+        except RoomError as e:
+            self._maybe_drop(rr)
+            raise Refusal(e.code, e.message) from None
+        self.connections.add(conn)
+        rr.m_members.set(len(rr.room.members))
+        session = Session(self, rr, conn, slots)
+        for a in ticket.avatars:
+            self.backplane.publish(
+                self.node, rr.room.id, AvatarJoined(a.id, tuple(sorted(a.assets.items())))
+            )
+        for old in displaced:
+            assert isinstance(old, Connection)
+            self.count_close(CloseCode.POLICY_VIOLATION)
+            asyncio.get_running_loop().create_task(
+                old.close(CloseCode.POLICY_VIOLATION, "avatar taken over by a newer connection")
+            )
+        await rr.catch_up(conn)
+        rr.changed()
+        return session
+
+    def leave(self, session: Session) -> None:
+        rr = session.runtime
+        conn = session.conn
+        self.connections.discard(conn)
+        member = rr.room.members.get(conn)
+        gone = [] if member is None else [session.avatars[s] for s in member.driven]
+        rr.room.leave(conn)
+        for avatar_id in gone:
+            self.backplane.publish(self.node, rr.room.id, AvatarLeft(avatar_id))
+        rr.m_members.set(len(rr.room.members))
+        rr.changed()
+        self._maybe_drop(rr)
+
+    def _maybe_drop(self, rr: RoomRuntime) -> None:
+        if not rr.room.members and self.rooms.get(rr.room.id) is rr:
+            del self.rooms[rr.room.id]
+            rr.close()
+
+    async def refuse(self, conn: Connection, r: Refusal) -> None:
+        """Tell the client why (an error message), then close with the same code."""
+        if not conn.closed and conn.writable():
+            await conn.write([encode_control(ErrorMessage(int(r.code), r.reason))])
+        await conn.close(int(r.code), r.reason)

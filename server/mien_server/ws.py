@@ -1,0 +1,252 @@
+"""The websocket shell: moves bytes between uvicorn and the realtime side, nothing more.
+``WsEndpoint`` is the raw ASGI endpoint mounted at ``/ws`` (handshake, Hello, then a
+receive loop feeding ``Session``); ``Connection`` is the write side the rooms use, with the
+one question latest-state-wins needs answered without blocking: can this socket take a
+frame right now? ``websocket_protocol`` builds the uvicorn protocol that exposes the
+transport for that (and sets TCP_USER_TIMEOUT and a bounded send buffer on the socket);
+``uvicorn_options`` is what ``mien serve`` passes to uvicorn."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+from typing import TYPE_CHECKING, Any
+from urllib.parse import parse_qs
+
+from starlette.types import Message, Receive, Scope, Send
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+
+from mien_protocol.errors import CloseCode
+
+from .settings import Settings
+
+if TYPE_CHECKING:
+    from .realtime import Realtime
+
+TRANSPORT_KEY = "mien.transport"  # scope["extensions"] key set by websocket_protocol()
+SEND_BUFFER_BYTES = 64 * 1024  # SO_SNDBUF per websocket (the kernel doubles it)
+
+
+class Refusal(Exception):
+    """Close (or, before accept with ``http_status``, refuse) with ``code`` and ``reason``."""
+
+    def __init__(self, code: CloseCode, reason: str | None = None, http_status: int = 0) -> None:
+        self.code = code
+        self.reason = (reason or code.reason)[:120]  # a close reason fits in 123 bytes
+        self.http_status = http_status
+        super().__init__(f"{int(code)} {self.reason}")
+
+
+class Connection:
+    """One accepted websocket, as the rooms see it. ``writable`` is True when the
+    transport's buffer is empty: then a write completes without waiting, so the tick can
+    write to every member in one pass and skip (never queue for) the ones that are full."""
+
+    __slots__ = ("_busy", "_send", "address", "blocked_since", "closed", "transport")
+
+    def __init__(self, send: Send, transport: asyncio.WriteTransport | None, address: str) -> None:
+        self._send = send
+        self.transport = transport
+        self.address = address
+        self.closed = False
+        self._busy = False  # only without a transport: a write task is in flight
+        self.blocked_since: float | None = None  # when its buffer was first seen non-empty
+
+    def buffered(self) -> int:
+        if self.transport is not None:
+            return self.transport.get_write_buffer_size()
+        return 1 if self._busy else 0
+
+    def writable(self) -> bool:
+        if self.closed:
+            return False
+        if self.transport is not None:
+            return self.transport.get_write_buffer_size() == 0 and not self.transport.is_closing()
+        return not self._busy
+
+    async def write(self, payloads: list[bytes | str]) -> int:
+        """Write whole messages; returns the payload bytes written."""
+        if self.transport is None:
+            self._busy = True
+            task = asyncio.create_task(self._write(payloads))
+            task.add_done_callback(self._done)
+            return sum(len(p) for p in payloads)
+        return await self._write(payloads)
+
+    def _done(self, task: asyncio.Task[int]) -> None:
+        self._busy = False
+
+    async def _write(self, payloads: list[bytes | str]) -> int:
+        n = 0
+        for p in payloads:
+            msg: Message = (
+                {"type": "websocket.send", "bytes": p}
+                if isinstance(p, bytes)
+                else {"type": "websocket.send", "text": p}
+            )
+            try:
+                await self._send(msg)
+            except Exception:  # the peer is gone; the receive loop sees the disconnect
+                self.closed = True
+                return n
+            n += len(p)
+        return n
+
+    async def close(self, code: int, reason: str) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        with contextlib.suppress(Exception):
+            await self._send({"type": "websocket.close", "code": code, "reason": reason})
+
+    def abort(self) -> None:
+        """Drop the socket now (a stalled peer never reads a close frame)."""
+        self.closed = True
+        if self.transport is not None:
+            self.transport.abort()
+
+
+class WsEndpoint:
+    """ASGI endpoint for ``/ws?token=<join token>``."""
+
+    def __init__(self, realtime: Realtime) -> None:
+        self.rt = realtime
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "websocket" or (await receive())["type"] != "websocket.connect":
+            return
+        rt = self.rt
+        client = scope.get("client")
+        address = str(client[0]) if client else "?"
+        transport = scope.get("extensions", {}).get(TRANSPORT_KEY)
+        conn = Connection(send, transport, address)
+        query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
+        token = (query.get("token") or [""])[0]
+        accepted = counted = False
+        try:
+            async with asyncio.timeout(rt.settings.handshake_timeout_s):
+                try:
+                    ticket = await rt.admit(_headers(scope), address, token)
+                except Refusal as r:
+                    if not r.http_status:
+                        raise
+                    rt.count_close(r.code)
+                    await _deny(send, r.http_status, r.reason)
+                    return
+                counted = True
+                await send({"type": "websocket.accept"})
+                accepted = True
+                hello = await _first_text(receive)
+                session = await rt.join(conn, ticket, hello)
+            try:
+                await self._loop(session, receive)
+            finally:
+                rt.leave(session)
+        except (Refusal, TimeoutError) as exc:
+            refusal = (
+                exc
+                if isinstance(exc, Refusal)
+                else Refusal(CloseCode.POLICY_VIOLATION, "handshake timed out")
+            )
+            rt.count_close(refusal.code)
+            if not accepted:
+                try:
+                    await send({"type": "websocket.accept"})
+                except Exception:
+                    conn.closed = True
+            await rt.refuse(conn, refusal)
+        finally:
+            if counted:
+                rt.release(address)
+
+    async def _loop(self, session: Any, receive: Receive) -> None:
+        burst = 0
+        while True:
+            msg = await receive()
+            kind = msg["type"]
+            if kind != "websocket.receive":
+                return
+            data = msg.get("bytes")
+            if data is not None:
+                yielded = await session.on_binary(data)
+            else:
+                yielded = await session.on_text(msg.get("text") or "")
+            burst += 1
+            # A queue of already-parsed messages is read without suspending: yield now
+            # and then so one busy client cannot hold the event loop (and others' p99).
+            if yielded or burst >= 32:
+                burst = 0
+                await asyncio.sleep(0)
+
+
+async def _first_text(receive: Receive) -> str | None:
+    """The first message after accept, which SPEC.md says is a JSON Hello."""
+    msg = await receive()
+    if msg["type"] != "websocket.receive":
+        raise Refusal(CloseCode.NORMAL, "closed before hello")
+    text = msg.get("text")
+    if text is None:
+        raise Refusal(CloseCode.PROTOCOL_ERROR, "expected a hello text message first")
+    return str(text)
+
+
+def _headers(scope: Scope) -> dict[str, str]:
+    return {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])}
+
+
+async def _deny(send: Send, status: int, reason: str) -> None:
+    body = reason.encode()
+    await send(
+        {
+            "type": "websocket.http.response.start",
+            "status": status,
+            "headers": [(b"content-type", b"text/plain; charset=utf-8")],
+        }
+    )
+    await send({"type": "websocket.http.response.body", "body": body})
+
+
+def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
+    """uvicorn's websockets-sansio protocol, plus: the transport in the ASGI scope (so a
+    tick can ask "is this socket full?"), TCP_USER_TIMEOUT and SO_SNDBUF on the socket,
+    and an abort (not a graceful close that waits on a full buffer) on pong timeout."""
+    user_timeout_ms = int(settings.send_timeout_s * 1000)
+
+    class MienWebSocketProtocol(WebSocketsSansIOProtocol):
+        def connection_made(self, transport: asyncio.BaseTransport) -> None:
+            super().connection_made(transport)
+            sock = transport.get_extra_info("socket")
+            if sock is not None and sock.family in (socket.AF_INET, socket.AF_INET6):
+                try:
+                    if hasattr(socket, "TCP_USER_TIMEOUT"):
+                        sock.setsockopt(
+                            socket.IPPROTO_TCP, socket.TCP_USER_TIMEOUT, user_timeout_ms
+                        )
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+                except OSError:
+                    pass
+
+        def handle_connect(self, event: Any) -> None:
+            super().handle_connect(event)
+            scope = getattr(self, "scope", None)
+            if scope is not None:
+                scope["extensions"][TRANSPORT_KEY] = self.transport
+
+        def keepalive_timeout(self) -> None:
+            super().keepalive_timeout()
+            self.transport.abort()
+
+    return MienWebSocketProtocol
+
+
+def uvicorn_options(settings: Settings) -> dict[str, Any]:
+    """Keyword arguments for ``uvicorn.Config``/``uvicorn.run`` that the realtime side
+    relies on: the protocol above, no permessage-deflate, the frame cap, keepalive."""
+    return {
+        "ws": websocket_protocol(settings),
+        "ws_per_message_deflate": False,
+        "ws_max_size": settings.max_frame_bytes,
+        "ws_ping_interval": min(settings.ping_interval_s, 25.0),
+        "ws_ping_timeout": min(settings.ping_timeout_s, 20.0),
+    }
