@@ -1,0 +1,98 @@
+// The room as this client knows it, with no I/O: members by slot (avatar id, assets,
+// full target Fields), the slots this connection drives, and frame sequencing. It applies
+// Roster, Snapshot and RoomFrame messages as SPEC.md 5.2-5.4 says (leaves, then joins,
+// then updates; only the next seq of the same epoch; otherwise one SnapshotRequest and
+// nothing applied until the Snapshot), and says what changed.
+import { isNext } from "../sequence.js";
+
+export const DEFAULT_FIELDS = Object.freeze({
+  expressions: [], eyes: [0, 0], gaze: [0, 0], gaze_speed: 12, head: [0, 0, 0], wrinkle: 0,
+});
+
+/** `base` overlaid with `newer`: per field, the latest present value wins. */
+export function mergeFields(base, newer) {
+  const out = { ...base };
+  for (const [k, v] of Object.entries(newer)) if (v != null) out[k] = v;
+  return out;
+}
+
+export class RoomState {
+  constructor() {
+    this.members = new Map(); // slot -> {slot, avatarId, fields}
+    this.assets = new Map(); // avatar id -> {name: url}
+    this.driven = new Set();
+    this.room = null;
+    this.library = "";
+    this.epoch = -1;
+    this.seq = -1;
+    this.synced = false;
+    this.awaitingSnapshot = false;
+  }
+
+  /** A fresh connection: nothing is known until its Roster and Snapshot. */
+  reset() {
+    this.synced = false;
+    this.awaitingSnapshot = false;
+    this.driven = new Set();
+  }
+
+  onRoster(msg) {
+    this.room = msg.room;
+    this.library = msg.expression_library;
+    this.driven = new Set(msg.driven);
+    for (const m of msg.members) this.assets.set(m.avatar_id, m.assets);
+    return { roster: true };
+  }
+
+  /** Apply a decoded binary message. -> {requestSnapshot, joined: [slot], left: [slot],
+   * updated: [slot], reset: bool} */
+  onMessage(msg) {
+    const out = { requestSnapshot: false, joined: [], left: [], updated: [], reset: false };
+    if (msg.type === "snapshot") {
+      const before = new Map(this.members);
+      this.members = new Map();
+      for (const j of msg.members) {
+        const old = before.get(j.slot);
+        this.members.set(j.slot, { slot: j.slot, avatarId: j.avatar_id, fields: { ...DEFAULT_FIELDS } });
+        if (!old || old.avatarId !== j.avatar_id) out.joined.push(j.slot);
+      }
+      for (const slot of before.keys()) {
+        const now = this.members.get(slot);
+        if (!now || now.avatarId !== before.get(slot).avatarId) out.left.push(slot);
+      }
+      for (const e of msg.entries) {
+        const m = this.members.get(e.slot);
+        m.fields = mergeFields(DEFAULT_FIELDS, e.fields);
+      }
+      out.updated = [...this.members.keys()];
+      this.epoch = msg.epoch;
+      this.seq = msg.seq;
+      this.synced = true;
+      this.awaitingSnapshot = false;
+      out.reset = true;
+      return out;
+    }
+    if (msg.type !== "room_frame" || !this.synced) return out;
+    if (this.awaitingSnapshot) return out;
+    if (!isNext(this.epoch, this.seq, msg.epoch, msg.seq)) {
+      this.awaitingSnapshot = true;
+      out.requestSnapshot = true;
+      return out;
+    }
+    this.seq = msg.seq;
+    for (const slot of msg.leaves) {
+      if (this.members.delete(slot)) out.left.push(slot);
+    }
+    for (const j of msg.joins) {
+      this.members.set(j.slot, { slot: j.slot, avatarId: j.avatar_id, fields: { ...DEFAULT_FIELDS } });
+      out.joined.push(j.slot);
+    }
+    for (const e of msg.updates) {
+      const m = this.members.get(e.slot);
+      if (!m) continue;
+      m.fields = mergeFields(m.fields, e.fields);
+      out.updated.push(e.slot);
+    }
+    return out;
+  }
+}
