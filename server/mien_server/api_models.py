@@ -47,7 +47,7 @@ class AvatarList(BaseModel):
 
 
 class ExpressionIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     name: str = Field(pattern=EXPRESSION_NAME, description="new expression's name")
     cues: dict[str, float] = Field(description="existing cue name -> amount (-2..2)", max_length=64)
@@ -63,7 +63,7 @@ class Library(BaseModel):
 
 
 class RoomIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     name: str = NAME
     max_members: int | None = Field(default=None, ge=1, le=255)
@@ -90,14 +90,14 @@ class Invite(BaseModel):
 
 
 class AvatarClaim(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     id: str = Field(min_length=1, max_length=64)
     owner_token: str = Field(min_length=1, max_length=256)
 
 
 class TokenRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     avatars: list[AvatarClaim] = Field(
         default_factory=list, max_length=255, description="avatars the holder will drive"

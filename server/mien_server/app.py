@@ -19,6 +19,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 from starlette.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -126,6 +127,22 @@ class NoCacheFiles(StaticFiles):
         return resp
 
 
+def allowed_methods(app: FastAPI, scope: Scope) -> str:
+    """Every method served at this URL (Starlette's 405 names only the first route that
+    matches the path). A literal path beats a template: /api/avatars/bundle is the bundle
+    upload, not an avatar called 'bundle'."""
+    matched: list[Any] = []
+    for route in app.router.routes:
+        methods = getattr(route, "methods", None)
+        if methods and route.matches(scope)[0] != Match.NONE:
+            matched.append(route)
+    literal = [r for r in matched if "{" not in r.path]
+    methods_: set[str] = set()
+    for r in literal or matched:
+        methods_ |= set(r.methods)
+    return ", ".join(sorted(methods_))
+
+
 def _install_error_handlers(app: FastAPI) -> None:
     async def api_error(_r: Request, exc: Exception) -> JSONResponse:
         assert isinstance(exc, ApiError)
@@ -135,10 +152,13 @@ def _install_error_handlers(app: FastAPI) -> None:
         assert isinstance(exc, FaceError)
         return _error(FACE_ERROR_STATUS.get(exc.code, 422), exc.code, str(exc))
 
-    async def http_error(_r: Request, exc: Exception) -> JSONResponse:
+    async def http_error(request: Request, exc: Exception) -> JSONResponse:
         assert isinstance(exc, StarletteHTTPException)
         code = STATUS_CODES.get(exc.status_code, "http_error")
-        return _error(exc.status_code, code, str(exc.detail), headers=dict(exc.headers or {}))
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            headers["Allow"] = allowed_methods(app, request.scope)
+        return _error(exc.status_code, code, str(exc.detail), headers=headers)
 
     async def validation_error(_r: Request, exc: Exception) -> JSONResponse:
         assert isinstance(exc, RequestValidationError)

@@ -48,11 +48,18 @@ def get_store(services: ServicesDep) -> Store:
 
 StoreDep = Annotated[Store, Depends(get_store)]
 
-_bearer = HTTPBearer(auto_error=False, description="the avatar's owner token")
-_api_key = APIKeyHeader(
-    name="X-API-Key", auto_error=False, description="needed to create when MIEN_API_KEY is set"
+_bearer = HTTPBearer(
+    auto_error=False, scheme_name="OwnerToken", description="the avatar's owner token"
 )
-_room_key = APIKeyHeader(name="X-Room-Key", auto_error=False, description="the room's key")
+_api_key = APIKeyHeader(
+    name="X-API-Key",
+    auto_error=False,
+    scheme_name="ApiKey",
+    description="needed to create when MIEN_API_KEY is set",
+)
+_room_key = APIKeyHeader(
+    name="X-Room-Key", auto_error=False, scheme_name="RoomKey", description="the room's key"
+)
 
 
 def _owner_token(

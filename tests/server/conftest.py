@@ -94,6 +94,7 @@ class LiveServer:
     def start(self) -> LiveServer:
         # Bind first, so the port is known before the app is built (links, Origin check).
         sock = socket.socket()
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         sock.bind((self.settings.host, self.settings.port))
         sock.listen(128)
         self.settings = self.settings.model_copy(update={"port": sock.getsockname()[1]})

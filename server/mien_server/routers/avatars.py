@@ -63,7 +63,7 @@ async def _store_new(services: Services, fitted: images.Fitted, name: str) -> Av
     status_code=201,
     response_model=AvatarCreated,
     dependencies=[ApiKeyGuard],
-    responses=error_responses(401, 403, 413, 422),
+    responses=error_responses(400, 401, 403, 413, 422),
     summary="Create an avatar from a photo and its pupil positions",
 )
 async def create_avatar(
@@ -109,7 +109,7 @@ async def create_avatar(
     status_code=201,
     response_model=AvatarCreated,
     dependencies=[ApiKeyGuard],
-    responses=error_responses(401, 403, 413, 422),
+    responses=error_responses(400, 401, 403, 413, 422),
     summary="Create an avatar from the files of a `mien fit` bundle",
 )
 async def create_avatar_from_bundle(
@@ -186,7 +186,7 @@ async def get_uvset(avatar_id: AvatarId, store: StoreDep) -> dict[str, Any]:
 @router.put(
     "/{avatar_id}/uvset",
     response_model=dict[str, Any],
-    responses=error_responses(401, 403, 404, 413, 422),
+    responses=error_responses(400, 401, 403, 404, 413, 422),
     summary="Replace the UV set (validated against the mesh)",
 )
 async def put_uvset(
@@ -204,7 +204,7 @@ async def put_uvset(
 @router.put(
     "/{avatar_id}/images/{image}",
     response_model=Avatar,
-    responses=error_responses(401, 403, 404, 413, 422),
+    responses=error_responses(400, 401, 403, 404, 413, 422),
     summary="Replace the eyes-closed image, a mask or the wrinkle image",
 )
 async def put_image(

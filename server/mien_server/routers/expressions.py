@@ -26,7 +26,7 @@ async def get_library(store: StoreDep) -> Library:
     status_code=201,
     response_model=Library,
     dependencies=[ApiKeyGuard],
-    responses=error_responses(401, 403, 409, 413, 422),
+    responses=error_responses(400, 401, 403, 409, 413, 422),
     summary="Add an expression made of existing cues",
 )
 async def add_expression(body: ExpressionIn, store: StoreDep) -> Library:

@@ -62,7 +62,7 @@ async def _room_out(services: Services, rec: RoomRecord) -> Room:
     status_code=201,
     response_model=RoomCreated,
     dependencies=[ApiKeyGuard],
-    responses=error_responses(401, 403, 413, 422),
+    responses=error_responses(400, 401, 403, 413, 422),
 )
 async def create_room(body: RoomIn, services: ServicesDep) -> RoomCreated:
     cap = services.settings.max_members_per_room
@@ -121,7 +121,7 @@ async def create_invite(room_id: RoomId, services: ServicesDep, room_key: RoomKe
     "/{room_id}/tokens",
     status_code=201,
     response_model=JoinToken,
-    responses=error_responses(401, 403, 404, 413, 422),
+    responses=error_responses(400, 401, 403, 404, 413, 422),
     summary="Mint a join token for the avatars whose owner tokens are given",
 )
 async def create_join_token(
