@@ -11,6 +11,7 @@ import contextlib
 import importlib
 import logging
 import os
+import re
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,6 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match
 from starlette.staticfiles import StaticFiles
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -127,20 +127,20 @@ class NoCacheFiles(StaticFiles):
         return resp
 
 
-def allowed_methods(app: FastAPI, scope: Scope) -> str:
-    """Every method served at this URL (Starlette's 405 names only the first route that
-    matches the path). A literal path beats a template: /api/avatars/bundle is the bundle
-    upload, not an avatar called 'bundle'."""
-    matched: list[Any] = []
-    for route in app.router.routes:
-        methods = getattr(route, "methods", None)
-        if methods and route.matches(scope)[0] != Match.NONE:
-            matched.append(route)
-    literal = [r for r in matched if "{" not in r.path]
-    methods_: set[str] = set()
-    for r in literal or matched:
-        methods_ |= set(r.methods)
-    return ", ".join(sorted(methods_))
+def allowed_methods(app: FastAPI, path: str) -> str:
+    """Every method served at this URL, from the OpenAPI paths (Starlette's 405 names only
+    the first route that matches). A literal path beats a template: /api/avatars/bundle
+    is the bundle upload, not an avatar called 'bundle'."""
+    literal: set[str] = set()
+    templated: set[str] = set()
+    for template, item in app.openapi()["paths"].items():
+        pattern = re.sub(r"\\\{[^}]*\\\}", "[^/]+", re.escape(template))
+        if re.fullmatch(pattern, path):
+            (templated if "{" in template else literal).update(m.upper() for m in item)
+    methods = literal or templated
+    if "GET" in methods:
+        methods.add("HEAD")
+    return ", ".join(sorted(methods))
 
 
 def _install_error_handlers(app: FastAPI) -> None:
@@ -157,7 +157,8 @@ def _install_error_handlers(app: FastAPI) -> None:
         code = STATUS_CODES.get(exc.status_code, "http_error")
         headers = dict(exc.headers or {})
         if exc.status_code == 405:
-            headers["Allow"] = allowed_methods(app, request.scope)
+            # Static files (no OpenAPI path) answer GET and HEAD.
+            headers["Allow"] = allowed_methods(app, request.url.path) or "GET, HEAD"
         return _error(exc.status_code, code, str(exc.detail), headers=headers)
 
     async def validation_error(_r: Request, exc: Exception) -> JSONResponse:

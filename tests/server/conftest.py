@@ -100,6 +100,8 @@ class LiveServer:
         self.settings = self.settings.model_copy(update={"port": sock.getsockname()[1]})
         self.sock = sock
         self.server = uvicorn.Server(uvicorn_config(self.settings, log_level="warning"))
+        # The app resolved the token secret (settings or data_dir/secret): keep its view.
+        self.settings = self.server.config.app.state.services.settings
         self.thread = threading.Thread(
             target=self.server.run,
             kwargs={"sockets": [sock]},
@@ -277,9 +279,3 @@ def astronaut_bundle(astronaut: Portrait) -> dict[str, bytes]:
     return make_bundle(
         load_image(astronaut.data), astronaut.pupils, nose=astronaut.nose, name="astronaut"
     ).files()
-
-
-def png_bytes(size: tuple[int, int], mode: str = "L", colour: Any = 0) -> bytes:
-    buf = io.BytesIO()
-    Image.new(mode, size, colour).save(buf, format="PNG")
-    return buf.getvalue()
