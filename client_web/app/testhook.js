@@ -33,8 +33,58 @@ export function installTestHook(getFace, extra = {}) {
     return face;
   }
 
+  const clock = () => performance.timeOrigin + performance.now();
+  const room = () => {
+    const v = extra.view?.();
+    if (!v) throw new Error("not in a room");
+    return v;
+  };
+  document.addEventListener("click", () => { window.mienTest.lastClickAt = clock(); }, true);
+
   window.mienTest = {
     ...extra,
+    lastClickAt: null,
+    clock,
+    ownSlot: () => room().ownSlot(),
+    /** [{slot, avatarId, name, fields, drawn}] for every member. */
+    members: () => [...room().state.members.values()].map((m) => ({
+      slot: m.slot, avatarId: m.avatarId, name: room().nameOf(m.avatarId), fields: m.fields,
+      drawn: room().stage.gpu.has(m.avatarId),
+    })),
+    tileSize: () => room().stage.tileSize,
+    /** The current animated state row of a slot (what the last frame drew). */
+    current: (slot) => Array.from(room().stage.tiles.get(slot)?.current ?? []),
+    tilePixels: (slot) => toBase64(room().stage.pixels(slot)),
+    /** Resolves when a frame arrives that gives `avatarId` expression `name` a weight,
+     * and again when the first frame drawn after it shows that avatar: epoch ms both. */
+    watchExpression(avatarId, name) {
+      const v = room();
+      const id = v.face.lib.idOf(name);
+      return new Promise((resolve) => {
+        let received = null;
+        let slot = null;
+        const w = {
+          received(msg) {
+            if (received !== null) return;
+            for (const e of msg.updates ?? msg.entries ?? []) {
+              const m = v.state.members.get(e.slot);
+              if (m?.avatarId === avatarId && (e.fields.expressions ?? []).some(([i]) => i === id)) {
+                received = clock();
+                slot = e.slot;
+              }
+            }
+          },
+          drawn(ts, drawnSlots) {
+            if (received === null || !drawnSlots.includes(slot)) return;
+            const weight = v.stage.tiles.get(slot).current[id];
+            if (weight <= 0) return;
+            v.watchers.splice(v.watchers.indexOf(w), 1);
+            resolve({ received, drawn: clock(), slot, weight });
+          },
+        };
+        v.watchers.push(w);
+      });
+    },
     /** Load a bundle from asset URLs; returns its handle. */
     async loadAvatar(assets, handle = "avatar") {
       const face = await ensure(256);

@@ -44,14 +44,8 @@ BUNDLE_FILES = (
     "wrinkles.png",
 )
 
-_SERVE = """
-import sys, uvicorn
-from mien_server.app import create_app
-from mien_server.settings import Settings
-s = Settings(data_dir=sys.argv[1], host="127.0.0.1", port=int(sys.argv[2]), secret=sys.argv[3],
-             tick_hz=float(sys.argv[4]))
-uvicorn.run(create_app(s), host=s.host, port=s.port, log_level="warning", ws="websockets")
-"""
+# Exactly what a user runs: `mien serve`, settings from MIEN_* variables.
+_SERVE = ["-m", "mien_face.cli", "serve", "--host", "127.0.0.1"]
 
 
 def in_ci() -> bool:
@@ -91,18 +85,12 @@ class ServerProcess:
     def start(self, timeout_s: float = 30.0) -> None:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         out = open(self.log, "ab")  # noqa: SIM115 - handed to the child
+        env = {**os.environ, "MIEN_SECRET": SECRET, "MIEN_TICK_HZ": str(self.tick_hz)}
         self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-c",
-                _SERVE,
-                str(self.data_dir),
-                str(self.port),
-                SECRET,
-                str(self.tick_hz),
-            ],
+            [sys.executable, *_SERVE, "--port", str(self.port), "--data", str(self.data_dir)],
             stdout=out,
             stderr=subprocess.STDOUT,
+            env=env,
         )
         out.close()
         deadline = time.monotonic() + timeout_s

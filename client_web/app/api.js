@@ -1,0 +1,76 @@
+// The REST calls the room page makes (server/mien_server/routers): rooms, join tokens,
+// avatars and the expression library. Errors come back as ApiError with the server's
+// stable code ("invite_expired", "not_found", ...) and its message for people.
+
+export class ApiError extends Error {
+  constructor(status, code, message) {
+    super(message);
+    this.name = "ApiError";
+    this.status = status;
+    this.code = code;
+  }
+}
+
+async function call(base, path, { method = "GET", json, form } = {}) {
+  const init = { method, headers: {} };
+  if (json !== undefined) {
+    init.headers["Content-Type"] = "application/json";
+    init.body = JSON.stringify(json);
+  } else if (form) {
+    init.body = form;
+  }
+  let res;
+  try {
+    res = await fetch(base + path, init);
+  } catch (e) {
+    throw new ApiError(0, "network", `the server cannot be reached (${e.message})`);
+  }
+  const body = await res.json().catch(() => null);
+  if (!res.ok) {
+    const err = body?.error ?? {};
+    throw new ApiError(res.status, err.code ?? "http_error", err.message ?? `HTTP ${res.status}`);
+  }
+  return body;
+}
+
+export class Api {
+  constructor(base = "") {
+    this.base = base;
+  }
+
+  createRoom(name, maxMembers = null) {
+    const json = { name };
+    if (maxMembers) json.max_members = maxMembers;
+    return call(this.base, "/api/rooms", { method: "POST", json });
+  }
+
+  room(id) {
+    return call(this.base, `/api/rooms/${encodeURIComponent(id)}`);
+  }
+
+  /** A join token for `avatars` [{id, owner_token}] with an invite token. */
+  joinToken(roomId, invite, avatars = []) {
+    return call(this.base, `/api/rooms/${encodeURIComponent(roomId)}/tokens`, {
+      method: "POST", json: { invite, avatars },
+    });
+  }
+
+  avatar(id) {
+    return call(this.base, `/api/avatars/${encodeURIComponent(id)}`);
+  }
+
+  /** Fit a photo: `photo` a Blob, `pupils` [x1, y1, x2, y2] in photo pixels. */
+  createAvatar(photo, pupils, { name = "avatar", nose = null, eyesClosed = null } = {}) {
+    const form = new FormData();
+    form.append("photo", photo, "photo.png");
+    form.append("pupils", pupils.map((v) => v.toFixed(1)).join(","));
+    form.append("name", name);
+    if (nose) form.append("nose", nose.map((v) => v.toFixed(1)).join(","));
+    if (eyesClosed) form.append("eyes_closed", eyesClosed, "closed.png");
+    return call(this.base, "/api/avatars", { method: "POST", form });
+  }
+
+  library() {
+    return call(this.base, "/api/expressions");
+  }
+}

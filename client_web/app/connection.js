@@ -1,0 +1,136 @@
+// The websocket shell: connects to /ws?token=..., says Hello, decodes what arrives and
+// hands it on, and reconnects with exponential backoff (0.5 s doubling to 10 s, with
+// jitter) when the connection drops — each attempt asks for a fresh join token, so a
+// server restart or an expired token does not strand the page. A close that reconnecting
+// cannot cure (bad or expired link, full room) stops it and says why.
+import { decode, decodeControl, encode, encodeControl, PROTOCOL_VERSION } from "../codec.js";
+import { ApiError } from "./api.js";
+import { closeMeaning, TEXT, tokenErrorText } from "./messages.js";
+
+export const BACKOFF_S = [0.5, 1, 2, 4, 8, 10];
+
+export class Connection {
+  /** `getToken()` -> Promise<join token>; `claims()` -> [{avatar_id, owner_token}];
+   * handlers: onControl(msg), onBinary(msg, size), onStatus({state, text, fatal}). */
+  constructor({ wsUrl, getToken, claims, onControl, onBinary, onStatus }) {
+    Object.assign(this, { wsUrl, getToken, claims, onControl, onBinary, onStatus });
+    this.ws = null;
+    this.attempt = 0;
+    this.stopped = false;
+    this.timer = null;
+    this.everConnected = false;
+    this.sentBytes = 0;
+  }
+
+  start() {
+    this.stopped = false;
+    this.connect();
+  }
+
+  stop() {
+    this.stopped = true;
+    clearTimeout(this.timer);
+    if (this.ws) {
+      this.ws.onclose = null;
+      this.ws.close(1000, "bye");
+      this.ws = null;
+    }
+  }
+
+  /** Drop the current socket and connect again now (e.g. with a new face). */
+  restart() {
+    this.stop();
+    this.attempt = 0;
+    this.start();
+  }
+
+  get open() {
+    return this.ws?.readyState === WebSocket.OPEN;
+  }
+
+  send(msg) {
+    if (!this.open) return false;
+    const bytes = encode(msg);
+    this.ws.send(bytes);
+    this.sentBytes += bytes.length;
+    return true;
+  }
+
+  status(state, text, fatal = false) {
+    this.onStatus?.({ state, text, fatal });
+  }
+
+  async connect() {
+    if (this.stopped) return;
+    this.status("connecting", this.everConnected ? TEXT.lost : TEXT.connecting);
+    let token;
+    try {
+      token = await this.getToken();
+    } catch (e) {
+      if (e instanceof ApiError && e.status !== 0 && e.status < 500) {
+        this.stopped = true;
+        this.status("failed", tokenErrorText(e.status, e.code), true);
+        return;
+      }
+      this.retry();
+      return;
+    }
+    if (this.stopped) return;
+    const ws = new WebSocket(`${this.wsUrl}?token=${encodeURIComponent(token)}`);
+    ws.binaryType = "arraybuffer";
+    this.ws = ws;
+    ws.onopen = () => {
+      const hello = { type: "hello", version: PROTOCOL_VERSION, token, claims: this.claims() };
+      ws.send(encodeControl(hello));
+    };
+    ws.onmessage = (ev) => {
+      if (typeof ev.data === "string") {
+        const msg = decodeControl(ev.data);
+        if (msg.type === "roster") {
+          if (this.attempt > 0 || this.reconnecting) this.status("open", TEXT.reconnected);
+          else this.status("open", TEXT.connected);
+          this.attempt = 0;
+          this.reconnecting = false;
+          this.everConnected = true;
+        }
+        this.onControl?.(msg, ev.data.length);
+        return;
+      }
+      const bytes = new Uint8Array(ev.data);
+      let msg;
+      try {
+        msg = decode(bytes);
+      } catch (e) {
+        console.error("undecodable message from the server:", e.message);
+        ws.close(e.code ?? 4400, "protocol error");
+        return;
+      }
+      if (msg.type === "ping") {
+        this.send({ type: "pong", nonce: msg.nonce });
+        return;
+      }
+      this.onBinary?.(msg, bytes.length);
+    };
+    ws.onclose = (ev) => {
+      if (this.ws !== ws) return;
+      this.ws = null;
+      const meaning = closeMeaning(ev.code, ev.reason);
+      if (meaning.fatal) {
+        this.stopped = true;
+        this.status("failed", meaning.text, true);
+        return;
+      }
+      this.reconnecting = this.everConnected || this.reconnecting;
+      this.retry();
+    };
+  }
+
+  retry() {
+    if (this.stopped) return;
+    const base = BACKOFF_S[Math.min(this.attempt, BACKOFF_S.length - 1)];
+    this.attempt += 1;
+    const delay = base * (0.75 + Math.random() * 0.5) * 1000;
+    this.status("waiting", this.everConnected ? TEXT.lost : TEXT.connecting);
+    this.timer = setTimeout(() => this.connect(), delay);
+  }
+}

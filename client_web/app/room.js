@@ -1,0 +1,186 @@
+// The room view: the connection, the room model, the stage, your controls and the
+// bandwidth readout, wired together. Remote avatars animate toward what the server last
+// said; your own avatar toward what you last asked for (the server's echo confirms it).
+import { quantiseFields } from "../quant.js";
+import { Connection } from "./connection.js";
+import { Controls } from "./controls.js";
+import { mergeFields, RoomState } from "./roomstate.js";
+import { Sender } from "./sender.js";
+import { Stage } from "./stage.js";
+import { Meter, wsOverhead } from "./stats.js";
+
+const fmt = (bps) => (bps >= 1000 ? `${(bps / 1000).toFixed(1)} kB/s` : `${Math.round(bps)} B/s`);
+
+export class RoomView {
+  constructor(root, { api, face, link, myFace, onStatus, picker }) {
+    Object.assign(this, { api, face, link, myFace, onStatus });
+    this.state = new RoomState();
+    this.meter = new Meter(2);
+    this.names = new Map(); // avatar id -> name
+    this.watchers = [];
+    const stageWrap = Object.assign(document.createElement("div"), { className: "stage" });
+    const side = Object.assign(document.createElement("aside"), { className: "side" });
+    this.controlsEl = Object.assign(document.createElement("div"), { id: "controls" });
+    this.readoutEl = Object.assign(document.createElement("div"), { id: "readout" });
+    this.pickerEl = Object.assign(document.createElement("div"), { id: "picker" });
+    side.append(this.controlsEl, this.readoutEl, this.pickerEl);
+    const section = Object.assign(document.createElement("section"), { className: "room" });
+    section.append(stageWrap, side);
+    root.replaceChildren(section);
+    this.stage = new Stage(stageWrap, face);
+    this.stage.onFrame = (ts, drawn) => this.frameDrawn(ts, drawn);
+    this.sender = new Sender((msg) => this.conn.send(msg));
+    this.controls = new Controls(this.controlsEl, face.lib, this.stage, {
+      ownSlot: () => this.ownSlot(),
+      members: () => [...this.state.members.values()].map((m) => ({ slot: m.slot, name: this.nameOf(m.avatarId) })),
+      onChange: (fields) => this.changeOwn(fields),
+    });
+    this.picker = picker;
+    this.conn = new Connection({
+      wsUrl: `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`,
+      getToken: () => this.token(),
+      claims: () => (this.myFace ? [{ avatar_id: this.myFace.id, owner_token: this.myFace.owner_token }] : []),
+      onControl: (msg, size) => this.control(msg, size),
+      onBinary: (msg, size) => this.binary(msg, size),
+      onStatus: (s) => this.onStatus(s),
+    });
+    this.lastSent = 0;
+    this.readoutTimer = setInterval(() => this.readout(), 500);
+    this.showPicker();
+    this.conn.start();
+  }
+
+  async token() {
+    if (this.link.token) return this.link.token;
+    const avatars = this.myFace ? [{ id: this.myFace.id, owner_token: this.myFace.owner_token }] : [];
+    return (await this.api.joinToken(this.link.room, this.link.invite, avatars)).token;
+  }
+
+  /** Join again with another face (or none). */
+  setFace(face) {
+    this.myFace = face;
+    this.showPicker();
+    this.sender = new Sender((msg) => this.conn.send(msg));
+    this.conn.restart();
+  }
+
+  showPicker() {
+    if (this.myFace) {
+      const btn = document.createElement("button");
+      btn.type = "button";
+      btn.id = "change-face";
+      btn.textContent = "Change face";
+      btn.onclick = () => this.picker(this.pickerEl, (f) => this.setFace(f));
+      this.pickerEl.replaceChildren(btn);
+    } else {
+      this.picker(this.pickerEl, (f) => this.setFace(f));
+    }
+  }
+
+  ownSlot() {
+    for (const slot of this.state.driven) if (this.state.members.has(slot)) return slot;
+    return null;
+  }
+
+  nameOf(avatarId) {
+    return this.names.get(avatarId) ?? avatarId.slice(0, 8);
+  }
+
+  /** Names and (when a join comes before its roster) asset URLs from the REST API. */
+  async describe(avatarId) {
+    if (this.names.has(avatarId) && this.state.assets.has(avatarId)) return;
+    try {
+      const a = await this.api.avatar(avatarId);
+      this.names.set(avatarId, a.name);
+      if (!this.state.assets.has(avatarId)) this.state.assets.set(avatarId, a.assets);
+    } catch (e) {
+      console.warn(`avatar ${avatarId}: ${e.message}`);
+    }
+  }
+
+  async seat(slot) {
+    const m = this.state.members.get(slot);
+    if (!m) return;
+    const own = this.state.driven.has(slot);
+    const label = () => `${this.nameOf(m.avatarId)}${own ? " (you)" : ""}`;
+    this.stage.seat(slot, m.avatarId, label());
+    await this.describe(m.avatarId);
+    if (this.state.members.get(slot) !== m) return;
+    this.stage.seat(slot, m.avatarId, label());
+    const assets = this.state.assets.get(m.avatarId);
+    if (assets) this.stage.load(m.avatarId, assets);
+    this.controls.refreshMembers();
+  }
+
+  control(msg, size) {
+    this.meter.add(performance.now(), "total", size + wsOverhead(size));
+    if (msg.type !== "roster") return;
+    const first = this.state.driven.size === 0 && msg.driven.length > 0;
+    this.state.onRoster(msg);
+    document.getElementById("room-name").textContent = `room ${msg.room}`;
+    for (const slot of this.state.members.keys()) this.seat(slot);
+    if (first) this.sender.resend();
+  }
+
+  binary(msg, size) {
+    const now = performance.now();
+    this.meter.addMessage(now, msg, size);
+    const res = this.state.onMessage(msg);
+    if (res.requestSnapshot) this.conn.send({ type: "snapshot_request" });
+    if (res.reset) {
+      for (const slot of [...this.stage.tiles.keys()]) {
+        if (!this.state.members.has(slot)) this.stage.unseat(slot);
+      }
+    }
+    for (const slot of res.left) if (!this.state.members.has(slot)) this.stage.unseat(slot);
+    for (const slot of res.joined) this.seat(slot);
+    for (const slot of res.updated) this.retarget(slot, res.reset);
+    if (res.joined.length || res.left.length) this.controls.refreshMembers();
+    if (res.reset && this.ownSlot() !== null) this.sender.resend();
+    for (const w of this.watchers) w.received(msg, now);
+  }
+
+  /** Own slot: the server's state overlaid with what we asked for. */
+  retarget(slot, snap = false) {
+    const m = this.state.members.get(slot);
+    if (!m) return;
+    let fields = m.fields;
+    if (this.state.driven.has(slot)) {
+      fields = mergeFields(fields, quantiseFields(this.sender.desired.get(slot) ?? {}));
+    }
+    this.stage.setTarget(slot, fields, snap);
+  }
+
+  changeOwn(fields) {
+    const slot = this.ownSlot();
+    if (slot === null) return;
+    this.sender.set(slot, fields);
+    this.retarget(slot);
+  }
+
+  frameDrawn(ts, drawn) {
+    for (const w of this.watchers) w.drawn(ts, drawn);
+  }
+
+  readout() {
+    const now = performance.now();
+    const { total, bySlot } = this.meter.rates(now);
+    const sent = this.conn.sentBytes - this.lastSent;
+    this.lastSent = this.conn.sentBytes;
+    const rows = [...this.state.members.values()].map((m) => {
+      const bps = bySlot.get(m.slot) ?? 0;
+      const t = this.stage.tiles.get(m.slot);
+      if (t) t.labelEl.querySelector(".rate").textContent = fmt(bps);
+      return `<tr data-slot="${m.slot}"><td>${escape(this.nameOf(m.avatarId))}</td><td class="bps">${fmt(bps)}</td></tr>`;
+    });
+    this.readoutEl.innerHTML = `<h2>Bandwidth</h2><table>
+      <thead><tr><th>avatar</th><th>received</th></tr></thead>
+      <tbody>${rows.join("")}</tbody>
+      <tfoot><tr><th>total in</th><td id="total-bps">${fmt(total)}</td></tr>
+      <tr><th>you send</th><td id="sent-bps">${fmt(sent * 2)}</td></tr></tfoot></table>`;
+  }
+}
+
+function escape(s) {
+  return s.replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]);
+}

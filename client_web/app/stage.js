@@ -1,0 +1,190 @@
+// The stage: every member's face in a grid on one WebGL 2 canvas, animated locally at
+// display rate (requestAnimationFrame; dt from the frame timestamps) toward the latest
+// target each avatar's owner sent. Tiles are square and whole device pixels; labels are
+// DOM elements laid over the canvas. Bundles load once per avatar id and are cached.
+import { advance, state } from "../animation.js";
+import { loadBundle } from "../bundle.js";
+import { createContext, FaceRenderer, readPixels } from "../gl/renderer.js";
+
+const MAX_TILE = 320;
+const GAP = 8;
+
+/** Wire Fields -> [target row, gaze speed]. */
+export function targetOf(lib, fields) {
+  const row = state(lib, {
+    expressions: fields.expressions, eyes: fields.eyes, gaze: fields.gaze,
+    head: fields.head, wrinkle: fields.wrinkle,
+  });
+  return [row, fields.gaze_speed ?? lib.gazeSpeed];
+}
+
+export class Stage {
+  constructor(container, face, { fetchFn = fetch } = {}) {
+    this.face = face;
+    this.fetchFn = fetchFn;
+    this.el = container;
+    this.canvas = document.createElement("canvas");
+    this.canvas.className = "stage-canvas";
+    this.labels = document.createElement("div");
+    this.labels.className = "stage-labels";
+    container.append(this.canvas, this.labels);
+    this.gl = createContext(this.canvas);
+    this.renderer = new FaceRenderer(this.gl, face.mesh, face.shaders);
+    this.bundles = new Map(); // avatar id -> Promise<gpu avatar>
+    this.gpu = new Map(); // avatar id -> gpu avatar, once loaded
+    this.tiles = new Map(); // slot -> tile
+    this.order = [];
+    this.tileSize = 0;
+    this.cols = 1;
+    this.last = null;
+    this.frames = 0;
+    this.onFrame = null; // (timestamp, drawn tiles) for the test hook
+    this.loop = this.loop.bind(this);
+    this.raf = requestAnimationFrame(this.loop);
+    new ResizeObserver(() => this.layout()).observe(container);
+  }
+
+  /** Load (once) the bundle of `avatarId` from its asset URLs. */
+  load(avatarId, assets) {
+    if (!this.bundles.has(avatarId)) {
+      const p = loadBundle(assets, this.face.mesh, this.fetchFn).then((b) => {
+        const gpu = this.renderer.upload(b);
+        this.gpu.set(avatarId, gpu);
+        return gpu;
+      });
+      p.catch((e) => {
+        console.error(`avatar ${avatarId}: ${e.message}`);
+        this.bundles.delete(avatarId);
+      });
+      this.bundles.set(avatarId, p);
+    }
+    return this.bundles.get(avatarId);
+  }
+
+  /** Show `slot` (or re-seat it with another avatar). */
+  seat(slot, avatarId, label) {
+    let t = this.tiles.get(slot);
+    if (t && t.avatarId === avatarId) {
+      t.labelEl.querySelector(".name").textContent = label;
+      return t;
+    }
+    if (t) this.unseat(slot);
+    const labelEl = document.createElement("div");
+    labelEl.className = "tile-label";
+    labelEl.dataset.slot = String(slot);
+    labelEl.dataset.avatar = avatarId;
+    labelEl.innerHTML = '<span class="name"></span> <span class="rate"></span>';
+    labelEl.querySelector(".name").textContent = label;
+    this.labels.append(labelEl);
+    const [row, speed] = targetOf(this.face.lib, {});
+    t = { slot, avatarId, labelEl, current: row.slice(), target: row, gazeSpeed: speed, rect: null };
+    this.tiles.set(slot, t);
+    this.order = [...this.tiles.keys()].sort((a, b) => a - b);
+    this.layout();
+    return t;
+  }
+
+  unseat(slot) {
+    const t = this.tiles.get(slot);
+    if (!t) return;
+    t.labelEl.remove();
+    this.tiles.delete(slot);
+    this.order = [...this.tiles.keys()].sort((a, b) => a - b);
+    this.layout();
+  }
+
+  clear() {
+    for (const slot of [...this.tiles.keys()]) this.unseat(slot);
+  }
+
+  /** New target fields (full) for `slot`; `snap` jumps there at once (a snapshot). */
+  setTarget(slot, fields, snap = false) {
+    const t = this.tiles.get(slot);
+    if (!t) return;
+    [t.target, t.gazeSpeed] = targetOf(this.face.lib, fields);
+    if (snap && !t.seen) t.current = t.target.slice();
+    t.seen = true;
+    t.targetAt = performance.now();
+  }
+
+  layout() {
+    const n = Math.max(1, this.order.length);
+    const dpr = window.devicePixelRatio || 1;
+    const width = Math.max(160, this.el.clientWidth);
+    this.cols = Math.min(n, Math.max(1, Math.ceil(Math.sqrt(n * 1.2))));
+    const rows = Math.ceil(n / this.cols);
+    const css = Math.floor(Math.min(MAX_TILE, (width - GAP * (this.cols - 1)) / this.cols));
+    this.tileSize = Math.max(16, Math.floor(css * dpr));
+    const step = this.tileSize + Math.round(GAP * dpr);
+    this.canvas.width = this.cols * step - Math.round(GAP * dpr);
+    this.canvas.height = rows * step - Math.round(GAP * dpr);
+    this.canvas.style.width = `${this.canvas.width / dpr}px`;
+    this.canvas.style.height = `${this.canvas.height / dpr}px`;
+    this.order.forEach((slot, i) => {
+      const t = this.tiles.get(slot);
+      const x = (i % this.cols) * step;
+      const y = Math.floor(i / this.cols) * step;
+      t.rect = { x, y, size: this.tileSize };
+      Object.assign(t.labelEl.style, {
+        left: `${x / dpr}px`, top: `${(y + this.tileSize) / dpr - 24}px`, width: `${this.tileSize / dpr}px`,
+      });
+    });
+  }
+
+  /** Tile rect in CSS pixels relative to the canvas (for pointer maths). */
+  cssRect(slot) {
+    const t = this.tiles.get(slot);
+    if (!t?.rect) return null;
+    const dpr = window.devicePixelRatio || 1;
+    return { x: t.rect.x / dpr, y: t.rect.y / dpr, size: t.rect.size / dpr };
+  }
+
+  /** The slot under a client-space point, if any. */
+  slotAt(clientX, clientY) {
+    const box = this.canvas.getBoundingClientRect();
+    for (const slot of this.order) {
+      const r = this.cssRect(slot);
+      const x = clientX - box.left - r.x;
+      const y = clientY - box.top - r.y;
+      if (x >= 0 && y >= 0 && x < r.size && y < r.size) return slot;
+    }
+    return null;
+  }
+
+  loop(ts) {
+    this.raf = requestAnimationFrame(this.loop);
+    const dt = this.last === null ? 0 : Math.max(0, (ts - this.last) / 1000);
+    this.last = ts;
+    this.draw(dt, ts);
+  }
+
+  draw(dt, ts = performance.now()) {
+    const gl = this.gl;
+    const { evaluator, rates } = this.face;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    gl.viewport(0, 0, this.canvas.width, this.canvas.height);
+    gl.clearColor(0, 0, 0, 0);
+    gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+    const drawn = [];
+    for (const slot of this.order) {
+      const t = this.tiles.get(slot);
+      t.current = advance(t.current, t.target, dt, rates, t.gazeSpeed);
+      const gpu = this.gpu.get(t.avatarId);
+      if (!gpu || !t.rect) continue;
+      const uvs = gpu.bundle.uvset;
+      const geo = evaluator.evaluate(t.current, uvs.uv, uvs.ipdUv);
+      const { x, y, size } = t.rect;
+      this.renderer.draw(gpu, geo, [x, this.canvas.height - y - size, size, size], { clear: false });
+      drawn.push(slot);
+    }
+    this.frames += 1;
+    this.onFrame?.(ts, drawn);
+  }
+
+  /** RGBA pixels (rows top-first) of `slot`'s tile as last drawn. */
+  pixels(slot) {
+    const t = this.tiles.get(slot);
+    const { x, y, size } = t.rect;
+    return readPixels(this.gl, [x, this.canvas.height - y - size, size, size]);
+  }
+}
