@@ -18,13 +18,25 @@ if TYPE_CHECKING:
     from conftest import LiveServer
 
 
-@pytest.fixture
-def avatar(client: httpx.Client, astronaut_bundle: dict[str, bytes]) -> dict[str, Any]:
-    r = client.post("/api/avatars/bundle", files=bundle_files(astronaut_bundle))
+def make_avatar(client: httpx.Client, files: dict[str, bytes]) -> dict[str, Any]:
+    r = client.post("/api/avatars/bundle", files=bundle_files(files))
     assert r.status_code == 201, r.text
     body = dict(r.json())
     body["auth"] = {"Authorization": f"Bearer {body['owner_token']}"}
     return body
+
+
+@pytest.fixture
+def avatar(client: httpx.Client, astronaut_bundle: dict[str, bytes]) -> dict[str, Any]:
+    """A fresh avatar for a test that changes it."""
+    return make_avatar(client, astronaut_bundle)
+
+
+@pytest.fixture(scope="module")
+def kept(live_server: LiveServer, astronaut_bundle: dict[str, bytes]) -> dict[str, Any]:
+    """One avatar for the tests that must leave it unchanged."""
+    with live_server.client() as c:
+        return make_avatar(c, astronaut_bundle)
 
 
 def image(client: httpx.Client, url: str) -> Image.Image:
@@ -59,25 +71,25 @@ def test_get_and_put_uvset(client: httpx.Client, avatar: dict[str, Any]) -> None
     ],
 )
 def test_bad_uvset_refused_and_nothing_changed(
-    client: httpx.Client, avatar: dict[str, Any], live_server: LiveServer, change: Any, needle: str
+    client: httpx.Client, kept: dict[str, Any], live_server: LiveServer, change: Any, needle: str
 ) -> None:
-    url = f"/api/avatars/{avatar['id']}/uvset"
+    url = f"/api/avatars/{kept['id']}/uvset"
     good = client.get(url).json()
     bad = copy.deepcopy(good)
     change(bad)
     before = live_server.counts()
-    err = refused(client.put(url, json=bad, headers=avatar["auth"]), 422, "bad_uvset")
+    err = refused(client.put(url, json=bad, headers=kept["auth"]), 422, "bad_uvset")
     assert needle in err["message"]
     assert client.get(url).json() == good
     assert live_server.counts() == before
 
 
-def test_uvset_needs_owner(client: httpx.Client, avatar: dict[str, Any]) -> None:
-    url = f"/api/avatars/{avatar['id']}/uvset"
+def test_uvset_needs_owner(client: httpx.Client, kept: dict[str, Any]) -> None:
+    url = f"/api/avatars/{kept['id']}/uvset"
     uv = client.get(url).json()
     refused(client.put(url, json=uv), 401)
     refused(client.put(url, json=uv, headers={"Authorization": "Bearer x"}), 403)
-    refused(client.put("/api/avatars/none/uvset", json=uv, headers=avatar["auth"]), 404)
+    refused(client.put("/api/avatars/none/uvset", json=uv, headers=kept["auth"]), 404)
 
 
 def test_replace_pupil_mask_rebuilds_pupil_layers(
@@ -145,7 +157,7 @@ def test_add_wrinkles_and_replace_closed(client: httpx.Client, avatar: dict[str,
 )
 def test_bad_image_replacement_refused(
     client: httpx.Client,
-    avatar: dict[str, Any],
+    kept: dict[str, Any],
     live_server: LiveServer,
     name: str,
     data: bytes,
@@ -154,26 +166,26 @@ def test_bad_image_replacement_refused(
 ) -> None:
     before = live_server.counts()
     r = client.put(
-        f"/api/avatars/{avatar['id']}/images/{name}",
-        headers=avatar["auth"],
+        f"/api/avatars/{kept['id']}/images/{name}",
+        headers=kept["auth"],
         files={"file": ("x.png", data, "image/png")},
     )
     refused(r, status, code)
-    assert client.get(f"/api/avatars/{avatar['id']}").json()["assets"] == avatar["assets"]
+    assert client.get(f"/api/avatars/{kept['id']}").json()["assets"] == kept["assets"]
     assert live_server.counts() == before
 
 
-def test_image_replacement_needs_owner(client: httpx.Client, avatar: dict[str, Any]) -> None:
-    size = tuple(avatar["texture_size"])
+def test_image_replacement_needs_owner(client: httpx.Client, kept: dict[str, Any]) -> None:
+    size = tuple(kept["texture_size"])
     r = client.put(
-        f"/api/avatars/{avatar['id']}/images/hole_mask",
+        f"/api/avatars/{kept['id']}/images/hole_mask",
         files={"file": ("m.png", png_bytes(size), "image/png")},
     )
     refused(r, 401)
 
 
-def test_assets_are_immutable_and_revalidate(client: httpx.Client, avatar: dict[str, Any]) -> None:
-    url = avatar["assets"]["texture.png"]
+def test_assets_are_immutable_and_revalidate(client: httpx.Client, kept: dict[str, Any]) -> None:
+    url = kept["assets"]["texture.png"]
     r = client.get(url)
     assert r.status_code == 200 and r.headers["content-type"] == "image/png"
     assert r.headers["cache-control"] == "public, max-age=31536000, immutable"
@@ -183,8 +195,6 @@ def test_assets_are_immutable_and_revalidate(client: httpx.Client, avatar: dict[
     assert r304.status_code == 304 and r304.content == b""
     assert r304.headers["etag"] == etag
     assert client.get(url, headers={"If-None-Match": '"other"'}).status_code == 200
-    assert client.get(avatar["assets"]["uvset.json"]).headers["content-type"] == (
-        "application/json"
-    )
+    assert client.get(kept["assets"]["uvset.json"]).headers["content-type"] == ("application/json")
     refused(client.get("/assets/" + "0" * 64), 404, "not_found")
     refused(client.get("/assets/not-a-hash"), 422, "invalid_request")
