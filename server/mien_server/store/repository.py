@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import delete, event, exists, func, select, text
+from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.ext.asyncio import (
@@ -37,6 +38,7 @@ from mien_server.errors import Conflict
 from mien_server.store import migrate
 from mien_server.store.tables import AvatarFileRow, AvatarRow, BlobRow, ExpressionRow, RoomRow
 
+_UPSERT: dict[str, Any] = {"sqlite": sqlite.insert, "postgresql": postgresql.insert}
 MEDIA_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".json": "application/json"}
 
 
@@ -106,8 +108,9 @@ class Store:
     """Open with ``await store.open()`` (creates the engine, runs migrations), close with
     ``await store.close()``."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, *, connect_args: dict[str, Any] | None = None) -> None:
         self.url = url
+        self._connect_args = connect_args or {}
         self._engine: AsyncEngine | None = None
         self._sessions: async_sessionmaker[AsyncSession] | None = None
         # SQLite has one writer; queueing writers here rather than in SQLite's busy
@@ -122,7 +125,7 @@ class Store:
         is_sqlite = url.get_backend_name() == "sqlite"
         if is_sqlite and url.database and url.database != ":memory:":
             Path(url.database).parent.mkdir(parents=True, exist_ok=True)
-        engine = create_async_engine(self.url)
+        engine = create_async_engine(self.url, connect_args=self._connect_args)
         if is_sqlite:
             event.listen(engine.sync_engine, "connect", _sqlite_pragmas)
         self._engine = engine
@@ -187,11 +190,26 @@ class Store:
             (await s.execute(select(BlobRow.sha256).where(BlobRow.sha256.in_(want)))).scalars()
         )
         by_sha = {hashes[n]: n for n in files}
-        for sha in sorted(want - have):
-            name = by_sha[sha]
-            data = files[name]
-            s.add(BlobRow(sha256=sha, media_type=media_type(name), size=len(data), data=data))
-        await s.flush()
+        rows = [
+            {
+                "sha256": sha,
+                "media_type": media_type(by_sha[sha]),
+                "size": len(files[by_sha[sha]]),
+                "data": files[by_sha[sha]],
+            }
+            for sha in sorted(want - have)
+        ]
+        if not rows:
+            return hashes
+        dialect = s.get_bind().dialect.name
+        if dialect in _UPSERT:
+            # Another writer (another node) may store the same bytes meanwhile: same key,
+            # same bytes, so keeping theirs is right.
+            stmt = _UPSERT[dialect](BlobRow).on_conflict_do_nothing(index_elements=["sha256"])
+            await s.execute(stmt, rows)
+        else:
+            s.add_all(BlobRow(**row) for row in rows)
+            await s.flush()
         return hashes
 
     @staticmethod
