@@ -12,10 +12,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-# Serve the demo on the embedded defaults (falls back to the contact sheet
-# while the server is not installed).
+# Serve the demo on the embedded defaults: a room "demo" with avatars made from the
+# sample portraits and synthetic faces, at http://127.0.0.1:8000 (data in ./var).
 run: $(STAMP)
-	$(BIN)/python -m mien_face.demo && echo "contact sheets in out/ (the server demo comes with mien_server)"
+	$(BIN)/python -m mien_server.demo
 
 test: $(STAMP) lint typecheck pytest nodetest
 
