@@ -179,8 +179,10 @@ def _load_realtime(settings: Settings, store: Store) -> Any:
     # Built in parallel by another part of the project; REST works without it.
     try:
         module = importlib.import_module("mien_server.realtime")
-    except ImportError as e:
-        log.info("realtime part not loaded (%s); serving REST only", e)
+    except ModuleNotFoundError as e:
+        if e.name != "mien_server.realtime":
+            raise  # the module is there but broken: say so, do not serve half an app
+        log.info("realtime part not installed; serving REST only")
         return None
     return module.Realtime(settings, store)
 
