@@ -19,7 +19,7 @@ class Verdict(Enum):
 class TokenBucket:
     """``rate`` tokens per second, at most ``burst`` saved up. Each message takes one token;
     a message that finds none is dropped and still takes one, so the balance goes negative
-    while a client floods. At ``-patience`` (default 4 × burst) the verdict is CLOSE.
+    while a client floods. At ``-patience`` (default: burst) the verdict is CLOSE.
 
     Dropping before decoding keeps a flood cheap; closing keeps it short. A client that
     stays under ``rate`` (mien's clients send at most once per tick) never sees either.
@@ -32,7 +32,7 @@ class TokenBucket:
             raise ValueError(f"token bucket needs rate > 0 and burst >= 1, got {rate}, {burst}")
         self.rate = rate
         self.burst = float(burst)
-        self.floor = -float(4 * burst if patience is None else patience)
+        self.floor = -float(burst if patience is None else patience)
         self.tokens = float(burst)
         self._stamp = now
 
@@ -86,3 +86,30 @@ class ConnectionCounter:
             self.by_address[address] = n - 1
         if n:
             self.total -= 1
+
+
+class Penalties:
+    """Tokens cut off for flooding, kept out for ``cooldown_s``: a flooder that reconnects at
+    once is refused at the handshake (HTTP 429) instead of being joined again. Bounded:
+    expired entries are pruned whenever the table grows past ``limit``."""
+
+    def __init__(self, cooldown_s: float, limit: int = 4096) -> None:
+        self.cooldown_s = cooldown_s
+        self.limit = limit
+        self._until: dict[str, float] = {}
+
+    def add(self, key: str, now: float) -> None:
+        if len(self._until) >= self.limit:
+            self._until = {k: t for k, t in self._until.items() if t > now}
+            while len(self._until) >= self.limit:
+                self._until.pop(next(iter(self._until)))
+        self._until[key] = now + self.cooldown_s
+
+    def active(self, key: str, now: float) -> bool:
+        until = self._until.get(key)
+        if until is None:
+            return False
+        if until <= now:
+            del self._until[key]
+            return False
+        return True

@@ -42,7 +42,7 @@ from .backplane import (
     InProcessBackplane,
 )
 from .directory import AvatarInfo, Directory, RoomInfo
-from .limits import ConnectionCounter, LimitExceeded, TokenBucket, Verdict
+from .limits import ConnectionCounter, LimitExceeded, Penalties, TokenBucket, Verdict
 from .metrics import Metrics
 from .room import Flush, Room, RoomError
 from .settings import Settings
@@ -247,6 +247,7 @@ class Realtime:
         self.counter = ConnectionCounter(
             settings.max_connections_per_client, settings.max_connections
         )
+        self.penalties = Penalties(max(1.0, settings.rate_burst / settings.rate_per_s))
         self.rooms: dict[str, RoomRuntime] = {}
         self.connections: set[Connection] = set()
         # Epochs fit one varint byte (1..127, SPEC 5.4) and differ from the last run's:
@@ -324,6 +325,8 @@ class Realtime:
             raise Refusal(CloseCode.SERVICE_RESTART)
         if not self.origin_allowed(headers):
             raise Refusal(CloseCode.POLICY_VIOLATION, "origin not allowed", http_status=403)
+        if self.penalties.active(token, time.monotonic()):
+            raise Refusal(CloseCode.RATE_LIMITED, "rate limited: retry later", http_status=429)
         try:
             claims = verify(self.secret, token, kind="join")
         except TokenError as e:
@@ -419,8 +422,14 @@ class Realtime:
             del self.rooms[rr.room.id]
             rr.close()
 
-    async def refuse(self, conn: Connection, r: Refusal) -> None:
-        """Tell the client why (an error message), then close with the same code."""
+    async def refuse(self, conn: Connection, r: Refusal, ticket: Ticket | None = None) -> None:
+        """Tell the client why (an error message), then close with the same code. A joined
+        client (``ticket``) that broke the rules is failed (RFC 6455 7.1.7: the socket
+        closes right after the close frame), and a flooder's token is kept out a while;
+        a client refused at the handshake gets the close handshake."""
+        joined = ticket is not None
+        if ticket is not None and r.code == CloseCode.RATE_LIMITED:
+            self.penalties.add(ticket.token, time.monotonic())
         if not conn.closed and conn.writable():
             await conn.write([encode_control(ErrorMessage(int(r.code), r.reason))])
-        await conn.close(int(r.code), r.reason)
+        await conn.close(int(r.code), r.reason, hard=joined)

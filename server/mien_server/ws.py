@@ -26,6 +26,10 @@ if TYPE_CHECKING:
 
 TRANSPORT_KEY = "mien.transport"  # scope["extensions"] key set by websocket_protocol()
 SEND_BUFFER_BYTES = 64 * 1024  # SO_SNDBUF per websocket (the kernel doubles it)
+# SO_RCVBUF per websocket: clients send small updates, and a flooder's read chunk (parsed
+# in one go by uvicorn, blocking the loop) stays a few milliseconds of work
+RECEIVE_BUFFER_BYTES = 8 * 1024
+AFTER_CLOSE_BYTES = 16 * 1024  # what a peer may still send after our close frame
 
 
 class Refusal(Exception):
@@ -93,12 +97,16 @@ class Connection:
             n += len(p)
         return n
 
-    async def close(self, code: int, reason: str) -> None:
+    async def close(self, code: int, reason: str, *, hard: bool = False) -> None:
+        """Send a close frame. ``hard``: also close the socket once the frame is out,
+        without waiting for the peer's reply (a flooder would keep us parsing meanwhile)."""
         if self.closed:
             return
         self.closed = True
         with contextlib.suppress(Exception):
             await self._send({"type": "websocket.close", "code": code, "reason": reason})
+        if hard and self.transport is not None:
+            self.transport.close()
 
     def abort(self) -> None:
         """Drop the socket now (a stalled peer never reads a close frame)."""
@@ -123,7 +131,7 @@ class WsEndpoint:
         conn = Connection(send, transport, address)
         query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
         token = (query.get("token") or [""])[0]
-        accepted = counted = False
+        accepted = counted = joined = False
         try:
             async with asyncio.timeout(rt.settings.handshake_timeout_s):
                 try:
@@ -139,6 +147,7 @@ class WsEndpoint:
                 accepted = True
                 hello = await _first_text(receive)
                 session = await rt.join(conn, ticket, hello)
+                joined = True
             try:
                 await self._loop(session, receive)
             finally:
@@ -155,7 +164,7 @@ class WsEndpoint:
                     await send({"type": "websocket.accept"})
                 except Exception:
                     conn.closed = True
-            await rt.refuse(conn, refusal)
+            await rt.refuse(conn, refusal, ticket if joined else None)
         finally:
             if counted:
                 rt.release(address)
@@ -224,6 +233,7 @@ def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
                             socket.IPPROTO_TCP, socket.TCP_USER_TIMEOUT, user_timeout_ms
                         )
                     sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
                 except OSError:
                     pass
 
@@ -232,6 +242,16 @@ def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
             scope = getattr(self, "scope", None)
             if scope is not None:
                 scope["extensions"][TRANSPORT_KEY] = self.transport
+
+        def data_received(self, data: bytes) -> None:
+            # After our close frame the peer has nothing useful to say: if it keeps
+            # sending (a flooder ignoring the close), stop parsing and drop it.
+            if self.close_sent:
+                self.after_close = getattr(self, "after_close", 0) + len(data)
+                if self.after_close > AFTER_CLOSE_BYTES:
+                    self.transport.abort()
+                    return
+            super().data_received(data)
 
         def keepalive_timeout(self) -> None:
             super().keepalive_timeout()

@@ -219,7 +219,99 @@ async def join(
     return Client(ws, roster, snap, snap.epoch, snap.seq)
 
 
+async def flood(port: int, tok: str, counts: dict[str, int]) -> None:
+    """A valid driver writing StateUpdates for its slot as fast as TCP takes them,
+    reconnecting at once when the server cuts it off (4008), 50 ms after a refusal."""
+    from mien_protocol.codec import encode
+    from mien_protocol.messages import Fields, StateUpdate
+
+    loop = asyncio.get_running_loop()
+    while True:
+        try:
+            sock = await raw_handshake(port, tok)
+        except ConnectionError:
+            counts["refused"] += 1
+            await asyncio.sleep(0.05)
+            continue
+        try:
+            (slot,) = (await raw_roster(sock)).driven
+            burst = client_frame(encode(StateUpdate(slot, Fields(gaze=(0.1, 0.1))))) * 2000
+            counts["floods"] += 1
+            while True:
+                await loop.sock_sendall(sock, burst)
+        except (OSError, AssertionError):
+            pass
+        finally:
+            sock.close()
+
+
+class Flooder:
+    """``flood`` in its own process, idle until ``toggle`` (SIGUSR1) starts or stops it."""
+
+    def __init__(self, port: int, tok: str) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--flood", str(port), tok],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        self.counts: dict[str, int] = {}
+
+    async def ready(self) -> None:
+        assert self.proc.stdout is not None
+        line = await asyncio.to_thread(self.proc.stdout.readline)
+        assert line.startswith("READY"), line
+
+    def toggle(self) -> None:
+        import signal
+
+        self.proc.send_signal(signal.SIGUSR1)
+
+    async def stop(self) -> dict[str, int]:
+        self.proc.terminate()
+        out, _ = await asyncio.to_thread(self.proc.communicate, None, 10)
+        for line in out.splitlines():
+            k, _, v = line.partition(" ")
+            if v.isdigit():
+                self.counts[k] = int(v)
+        return self.counts
+
+
+def _flood_main(port: int, tok: str) -> None:
+    import signal
+
+    counts = {"floods": 0, "refused": 0}
+
+    async def run() -> None:
+        loop = asyncio.get_running_loop()
+        stop = asyncio.Event()
+        task: asyncio.Task[None] | None = None
+
+        def toggle() -> None:
+            nonlocal task
+            if task is None:
+                task = asyncio.create_task(flood(port, tok, counts))
+            else:
+                task.cancel()
+                task = None
+
+        loop.add_signal_handler(signal.SIGTERM, stop.set)
+        loop.add_signal_handler(signal.SIGUSR1, toggle)
+        print("READY", flush=True)
+        await stop.wait()
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+
+    asyncio.run(run())
+    for k, v in counts.items():
+        print(k, v, flush=True)
+
+
 def _main() -> None:
+    if sys.argv[1] == "--flood":
+        _flood_main(int(sys.argv[2]), sys.argv[3])
+        return
     overrides = json.loads(sys.argv[1])
     d = MemoryDirectory.from_json(sys.argv[2])
     s = settings(**overrides)
@@ -237,6 +329,73 @@ def _main() -> None:
         await task
 
     asyncio.run(run())
+
+
+# -- raw websocket clients: a flooder and a stalled reader -------------------------------
+
+
+def client_frame(payload: bytes, opcode: int = 0x2) -> bytes:
+    """A masked client frame (mask key 0: the payload goes out as is)."""
+    n = len(payload)
+    if n < 126:
+        head = bytes((0x80 | opcode, 0x80 | n))
+    elif n < 65536:
+        head = bytes((0x80 | opcode, 0x80 | 126)) + n.to_bytes(2, "big")
+    else:
+        head = bytes((0x80 | opcode, 0x80 | 127)) + n.to_bytes(8, "big")
+    return head + b"\0\0\0\0" + payload
+
+
+async def raw_handshake(port: int, tok: str, *, rcvbuf: int | None = None) -> Any:
+    """A non-blocking socket that has completed the upgrade and sent its Hello; the caller
+    decides whether it ever reads again."""
+    import socket
+
+    loop = asyncio.get_running_loop()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    if rcvbuf is not None:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    sock.setblocking(False)
+    await loop.sock_connect(sock, ("127.0.0.1", port))
+    request = (
+        f"GET /ws?token={tok} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
+        "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+        "Sec-WebSocket-Version: 13\r\n\r\n"
+    ).encode()
+    await loop.sock_sendall(sock, request)
+    head = b""
+    while b"\r\n\r\n" not in head:
+        chunk = await loop.sock_recv(sock, 1)  # byte by byte: leave frames unread
+        if not chunk:
+            raise ConnectionError("closed during handshake")
+        head += chunk
+    if not head.startswith(b"HTTP/1.1 101"):
+        raise ConnectionError(head.decode("latin-1").splitlines()[0])
+    hello = encode_control(Hello(PROTOCOL_VERSION, tok)).encode()
+    await loop.sock_sendall(sock, client_frame(hello, opcode=0x1))
+    return sock
+
+
+async def raw_roster(sock: Any) -> Roster:
+    """Read the server's first message (the Roster) off a raw socket, and nothing more."""
+    loop = asyncio.get_running_loop()
+
+    async def take(n: int) -> bytes:
+        out = b""
+        while len(out) < n:
+            chunk = await loop.sock_recv(sock, n - len(out))
+            if not chunk:
+                raise ConnectionError("closed before the roster")
+            out += chunk
+        return out
+
+    b0, b1 = await take(2)
+    n = b1 & 0x7F
+    if n == 126:
+        n = int.from_bytes(await take(2), "big")
+    roster = decode_control((await take(n)).decode())
+    assert b0 == 0x81 and isinstance(roster, Roster), roster
+    return roster
 
 
 if __name__ == "__main__":

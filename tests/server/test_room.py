@@ -1,0 +1,149 @@
+"""The room state machine without sockets: coalescing, presence, snapshots, ownership
+and the latest-state-wins delivery decisions."""
+
+from __future__ import annotations
+
+import pytest
+
+from mien_protocol.codec import decode
+from mien_protocol.messages import DEFAULT_FIELDS, MAX_SLOTS, Fields, Join, RoomFrame, Snapshot
+from mien_server.room import NotDriven, Room, RoomFull
+
+ASSETS = (("texture", "/assets/sha256-t"),)
+
+
+def frame(room: Room) -> RoomFrame:
+    f = room.flush()
+    assert f is not None
+    msg = decode(f.frame)
+    assert isinstance(msg, RoomFrame)
+    return msg
+
+
+def test_updates_of_a_tick_coalesce_per_field_latest_wins() -> None:
+    room = Room("r", 7)
+    room.join("alice", [("a", ASSETS)])
+    room.join("bob", [("b", ())])
+    frame(room)  # the joins
+    assert room.update("alice", 0, Fields(gaze=(0.5, 0.5), eyes=(1.0, 1.0))) is False
+    assert room.update("alice", 0, Fields(gaze=(-1.0, 0.0))) is True
+    room.update("bob", 1, Fields(wrinkle=1.0))
+    msg = frame(room)
+    assert (msg.epoch, msg.seq) == (7, 2)
+    assert [e.slot for e in msg.updates] == [0, 1]
+    assert msg.updates[0].fields == Fields(eyes=(1.0, 1.0), gaze=(-1.0, 0.0))
+    assert room.flush() is None  # nothing changed since
+    assert room.state[0] == DEFAULT_FIELDS.merge(msg.updates[0].fields)
+
+
+def test_only_the_driver_may_update() -> None:
+    room = Room("r", 1)
+    room.join("alice", [("a", ())])
+    room.join("bob", [])
+    with pytest.raises(NotDriven):
+        room.update("bob", 0, Fields(wrinkle=1.0))
+    with pytest.raises(NotDriven):
+        room.update("alice", 5, Fields(wrinkle=1.0))
+    assert not room.pending
+
+
+def test_presence_and_slot_reuse_only_after_the_leave_is_sent() -> None:
+    room = Room("r", 1)
+    room.join("alice", [("a", ())])
+    assert frame(room).joins == (Join(0, "a"),)
+    room.leave("alice")
+    slots, _ = room.join("carol", [("c", ())])
+    assert slots == (1,)  # slot 0 is still "leaving"
+    msg = frame(room)
+    assert msg.leaves == (0,) and msg.joins == (Join(1, "c"),)
+    slots, _ = room.join("dave", [("d", ())])
+    assert slots == (0,)
+    # a join and leave within one tick never reach the wire
+    room.leave("dave")
+    assert room.flush() is None
+
+
+def test_snapshot_is_the_room_as_of_the_last_frame() -> None:
+    room = Room("r", 3)
+    room.join("alice", [("a", ())])
+    room.join("bob", [("b", ())])
+    frame(room)
+    room.update("alice", 0, Fields(head=(10.0, 0.0, 0.0)))
+    frame(room)
+    room.update("bob", 1, Fields(wrinkle=0.5))  # pending: not in the snapshot yet
+    room.join("carol", [("c", ())])
+    snap = decode(room.snapshot())
+    assert isinstance(snap, Snapshot)
+    assert (snap.epoch, snap.seq) == (3, 2)
+    assert snap.members == (Join(0, "a"), Join(1, "b"))
+    assert [e.slot for e in snap.entries] == [0]  # b is still at DEFAULT_FIELDS
+    assert snap.entries[0].fields.is_full()
+    assert room.snapshot() is room.snapshot()  # encoded once per frame
+
+
+def test_a_member_that_cannot_take_a_frame_gets_one_snapshot_later() -> None:
+    room = Room("r", 1)
+    room.join("alice", [("a", ())])
+    room.join("slow", [])
+    for key in ("alice", "slow"):  # a new member gets its Roster and a Snapshot first
+        roster, snap = room.deliver(key, None, True)
+        assert isinstance(roster, str) and isinstance(decode(snap), Snapshot)  # type: ignore[arg-type]
+    for i in range(50):
+        room.update("alice", 0, Fields(gaze=(i / 50, 0.0)))
+        f = room.flush()
+        assert f is not None
+        assert room.deliver("alice", f, True) == [f.frame]
+        assert room.deliver("slow", f, False) == []  # skipped, nothing queued
+    assert room.behind == 1
+    room.join("carol", [("c", ())])  # membership changes while slow is behind
+    f = room.flush()
+    out = room.deliver("slow", f, True)
+    assert len(out) == 2  # the new Roster, then ONE Snapshot instead of 51 frames
+    snap = decode(out[1])  # type: ignore[arg-type]
+    assert isinstance(snap, Snapshot) and f is not None and snap.seq == f.seq
+    assert snap.entries[0].fields.gaze == (round(49 / 50 * 127) / 127, 0.0)
+    assert snap.members == (Join(0, "a"), Join(1, "c"))
+    assert room.behind == 1  # carol has not had her first delivery yet
+    room.update("alice", 0, Fields(wrinkle=1.0))
+    f = room.flush()
+    assert f is not None and room.deliver("slow", f, True) == [f.frame]
+
+
+def test_takeover_keeps_the_slot_and_names_the_displaced_member() -> None:
+    room = Room("r", 1)
+    room.join("old", [("a", ())])
+    frame(room)
+    slots, displaced = room.join("new", [("a", ASSETS)])
+    assert slots == (0,) and displaced == ["old"]
+    assert room.flush() is None  # no presence change
+    room.leave("old")  # closing the displaced connection does not unseat a
+    assert room.flush() is None
+    room.update("new", 0, Fields(wrinkle=1.0))
+    with pytest.raises(NotDriven):
+        room.update("old", 0, Fields(wrinkle=1.0))
+
+
+def test_capacity() -> None:
+    room = Room("r", 1, max_members=2)
+    room.join("x", [])
+    room.join("y", [])
+    with pytest.raises(RoomFull):
+        room.join("z", [])
+    big = Room("r", 1)
+    big.join("all", [(f"a{i}", ()) for i in range(MAX_SLOTS)])
+    with pytest.raises(RoomFull):
+        big.join("one-more", [("extra", ())])
+    assert "one-more" not in big.members
+
+
+def test_remote_avatars_join_update_and_leave() -> None:
+    room = Room("r", 1)
+    room.join("viewer", [])
+    assert room.seat_remote("far", ASSETS) == 0
+    room.update_remote("far", Fields(eyes=(1.0, 0.0)))
+    msg = frame(room)
+    assert msg.joins == (Join(0, "far"),) and msg.updates[0].fields.eyes == (1.0, 0.0)
+    with pytest.raises(NotDriven):
+        room.update("viewer", 0, Fields(wrinkle=1.0))
+    room.unseat_remote("far")
+    assert frame(room).leaves == (0,)
