@@ -1,0 +1,88 @@
+"""Local animation of a whole room with mien_face, vectorised over its avatars: one state
+row per slot (128 rows, the protocol's slot limit), targets taken from a ``RoomView``,
+``step(dt)`` advances every present avatar in one numpy call, ``geometry`` evaluates them
+all in one matrix product. An avatar that joins appears at its target (nobody saw it
+before); one already present keeps animating toward its new target, also across a
+resync, so a Snapshot never makes a face jump."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mien_client.view import RoomView
+from mien_face.animation import HEAD_LIMITS, Evaluator, Geometry, advance, rates, width
+from mien_face.expressions import ExpressionLibrary
+from mien_face.mesh import F64
+from mien_protocol.messages import DEFAULT_FIELDS, MAX_SLOTS, Fields
+
+
+def fields_row(lib: ExpressionLibrary, f: Fields) -> tuple[F64, float]:
+    """A full Fields as (state row (F,), gaze speed); ids the library lacks weigh 0."""
+    full = DEFAULT_FIELDS.merge(f)
+    row = np.zeros(width(lib))
+    e = lib.count
+    for eid, w in full.expressions or ():
+        if eid < e:
+            row[eid] = min(max(w, 0.0), 1.0)
+    row[e : e + 2] = np.clip(full.eyes or (0.0, 0.0), 0.0, 1.0)
+    row[e + 2 : e + 4] = np.clip(full.gaze or (0.0, 0.0), -1.0, 1.0)
+    lim = np.asarray(HEAD_LIMITS)
+    row[e + 4 : e + 7] = np.clip(full.head or (0.0, 0.0, 0.0), -lim, lim)
+    row[e + 7] = min(max(full.wrinkle or 0.0, 0.0), 1.0)
+    speed = lib.gaze_speed if full.gaze_speed is None else full.gaze_speed
+    return row, float(speed)
+
+
+class RoomAnimator:
+    """Current and target state of every slot; ``slots`` are the present ones, ascending."""
+
+    def __init__(self, lib: ExpressionLibrary) -> None:
+        self.lib = lib
+        self.evaluator = Evaluator(lib)
+        self.rates = rates(lib)
+        f = width(lib)
+        self.current = np.zeros((MAX_SLOTS, f))
+        self.target = np.zeros((MAX_SLOTS, f))
+        self.speed = np.full(MAX_SLOTS, lib.gaze_speed)
+        self.present = np.zeros(MAX_SLOTS, dtype=bool)
+
+    @property
+    def slots(self) -> list[int]:
+        return [int(s) for s in np.flatnonzero(self.present)]
+
+    def set_target(self, slot: int, fields: Fields, *, settle: bool = False) -> None:
+        row, speed = fields_row(self.lib, fields)
+        self.target[slot] = row
+        self.speed[slot] = speed
+        if settle or not self.present[slot]:
+            self.current[slot] = row
+        self.present[slot] = True
+
+    def remove(self, slot: int) -> None:
+        self.present[slot] = False
+
+    def follow(self, view: RoomView, changed: set[int] | None = None) -> None:
+        """Take the targets of ``changed`` slots (all when None) from ``view``."""
+        for s in range(MAX_SLOTS) if changed is None else changed:
+            f = view.targets.get(s)
+            if f is None:
+                self.remove(s)
+            else:
+                self.set_target(s, f)
+
+    def settle(self) -> None:
+        """Jump every avatar to its target (what a late joiner's first frame shows)."""
+        self.current[:] = self.target
+
+    def step(self, dt: float) -> None:
+        idx = np.flatnonzero(self.present)
+        if idx.size and dt > 0:
+            self.current[idx] = advance(
+                self.current[idx], self.target[idx], dt, self.rates, self.speed[idx]
+            )
+
+    def geometry(self, slots: list[int], base_uv: F64, ipd_uv: F64) -> Geometry:
+        """Geometry of ``slots`` (in that order): ``base_uv`` (N, V, 2), ``ipd_uv`` (N, 2)
+        are those avatars' fitted UVs and interpupillary distances."""
+        states = self.current[np.asarray(slots, dtype=np.intp)]
+        return self.evaluator.evaluate(states, base_uv, ipd_uv, dtype=np.float32)

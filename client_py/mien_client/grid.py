@@ -1,0 +1,359 @@
+"""``GridRenderer``: a whole room in one image, each avatar in its own square cell, drawn
+with two instanced draw calls per frame (the pupil layer, then the face layer) however
+many avatars there are. Every avatar's images live in texture arrays (one layer per
+avatar, downscaled to what a cell can show), its fitted UVs in a float texture; per frame
+only the animated UVs (one float texture) and one small instance buffer (pose matrix,
+cell, look) are written. The shaders (``shaders/grid.vert|frag``) are mien_face's
+face.vert/face.frag with those inputs; a cell shows what ``FaceRenderer`` would draw at
+that size."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import resources
+
+import moderngl
+import numpy as np
+from PIL import Image
+
+from mien_face.animation import Geometry
+from mien_face.bundle import Bundle
+from mien_face.errors import RenderError
+from mien_face.mesh import F64, Mesh, default_mesh
+from mien_face.render.camera import perspective, translate
+from mien_face.render.renderer import GLSL_HEADER, RECESS
+
+GL_CLIP_DISTANCE0 = 0x3000
+INSTANCE_FLOATS = 28  # 4 × vec4 matrix, cell, look, extra
+LAYERS = ("face", "closed", "pupil", "eyeball")
+COMPONENTS = {"face": 4, "closed": 4, "pupil": 4, "eyeball": 4}
+
+
+def shader_source(name: str) -> str:
+    return resources.files("mien_client").joinpath("shaders", name).read_text()
+
+
+def grid_shape(n: int, columns: int | None = None) -> tuple[int, int]:
+    """(columns, rows) of the most nearly square grid holding ``n`` cells."""
+    n = max(n, 1)
+    cols = columns or math.ceil(math.sqrt(n))
+    return cols, math.ceil(n / cols)
+
+
+def mvp_batch(mesh: Mesh, head: F64) -> F64:
+    """``camera.mvp`` for N head poses (N, 3) at once: (N, 4, 4)."""
+    cam = mesh.camera
+    cy, pz = cam["centre_y"], cam["pivot_z"]
+    pre = (
+        perspective(cam["fovy_deg"], 1.0, 1.0, 20.0)
+        @ translate(0.0, 0.0, -cam["distance"])
+        @ translate(0.0, -cy, 0.0)
+        @ translate(0, cy, pz)
+    )
+    post = translate(0, -cy, -pz)
+    a = np.radians(np.asarray(head, dtype=np.float64).reshape(-1, 3))
+    y, p, r = a[:, 0], -a[:, 1], a[:, 2]
+    n = a.shape[0]
+    ry = np.zeros((n, 4, 4))
+    ry[:, 0, 0] = ry[:, 2, 2] = np.cos(y)
+    ry[:, 0, 2] = np.sin(y)
+    ry[:, 2, 0] = -np.sin(y)
+    ry[:, 1, 1] = ry[:, 3, 3] = 1.0
+    rx = np.zeros((n, 4, 4))
+    rx[:, 1, 1] = rx[:, 2, 2] = np.cos(p)
+    rx[:, 1, 2] = -np.sin(p)
+    rx[:, 2, 1] = np.sin(p)
+    rx[:, 0, 0] = rx[:, 3, 3] = 1.0
+    rz = np.zeros((n, 4, 4))
+    rz[:, 0, 0] = rz[:, 1, 1] = np.cos(r)
+    rz[:, 0, 1] = -np.sin(r)
+    rz[:, 1, 0] = np.sin(r)
+    rz[:, 2, 2] = rz[:, 3, 3] = 1.0
+    out: F64 = pre @ rz @ rx @ ry @ post
+    return out
+
+
+def _set(prog: moderngl.Program, name: str, value: float) -> None:
+    """Set a uniform the program uses (the compiler drops those a variant does not)."""
+    if name in prog:
+        member = prog[name]
+        if isinstance(member, moderngl.Uniform):
+            member.value = value
+
+
+@dataclass(frozen=True, slots=True)
+class Cell:
+    """Draw the avatar in texture ``layer`` into cell ``index`` (row-major, from the
+    top left) using row ``row`` of the Geometry."""
+
+    layer: int
+    index: int
+    row: int
+
+
+class GridRenderer:
+    """Renders up to ``capacity`` uploaded avatars into a grid of ``cell`` × ``cell``
+    pixel cells on ``ctx``. ``texture_width`` is the width images are kept at (default:
+    about the cell size; the mesh's full texture width gives FaceRenderer's detail)."""
+
+    def __init__(
+        self,
+        ctx: moderngl.Context,
+        cell: int = 128,
+        *,
+        capacity: int = 16,
+        texture_width: int | None = None,
+        mesh: Mesh | None = None,
+    ) -> None:
+        if not 16 <= cell <= 2048:
+            raise RenderError(f"cell size must be within 16..2048 pixels, not {cell}")
+        self.ctx = ctx
+        self.cell = cell
+        self.mesh = mesh or default_mesh()
+        tw, th = self.mesh.texture_size
+        want = texture_width or cell
+        factor = 1
+        while tw // (factor * 2) >= want and factor < 16:
+            factor *= 2
+        self.tex_size = (tw // factor, th // factor)
+        m = self.mesh
+        self.prog = self._program("")
+        self.plain = self._program("#define PLAIN\n")
+        self.pos = ctx.buffer(m.vertices.astype("f4").tobytes())
+        self.swell = ctx.buffer(m.swell.astype("f4").tobytes())
+        self.ibo = ctx.buffer(m.triangles.astype("i4").tobytes())
+        self.eye_ibo = ctx.buffer(m.triangles[m.eye_triangles].astype("i4").tobytes())
+        # Instance data three times: all cells (pupil layer), then the plain and the full
+        # face-layer groups, each from its instance 0 (GL 3.3 has no base instance).
+        self.inst = [ctx.buffer(reserve=128 * INSTANCE_FLOATS * 4, dynamic=True) for _ in "abc"]
+        self.uv_tex = self._float_texture(128)
+        self.eye_vao = self._vao(self.prog, self.inst[0], self.eye_ibo)
+        self.plain_vao = self._vao(self.plain, self.inst[1], self.ibo)
+        self.full_vao = self._vao(self.prog, self.inst[2], self.ibo)
+        for prog in (self.prog, self.plain):
+            for i, name in enumerate(("u_face", "u_closed", "u_pupil", "u_eyeball", "u_wrinkles")):
+                _set(prog, name, i)
+            _set(prog, "u_uv", 5)
+            _set(prog, "u_base", 6)
+            _set(prog, "u_recess", RECESS)
+        self.capacity = 0
+        self.images: dict[int, dict[str, bytes]] = {}
+        self.base_uv: dict[int, F64] = {}
+        self.ipd_uv: dict[int, F64] = {}
+        self.wrinkle_layer: dict[int, int] = {}
+        self.arrays: dict[str, moderngl.TextureArray] = {}
+        self.base_tex: moderngl.Texture | None = None
+        self._grow(capacity)
+        self._fbo: tuple[tuple[int, int], moderngl.Framebuffer, list[moderngl.Renderbuffer]] | None
+        self._fbo = None
+
+    def _program(self, defines: str) -> moderngl.Program:
+        try:
+            return self.ctx.program(
+                vertex_shader=GLSL_HEADER + shader_source("grid.vert"),
+                fragment_shader=GLSL_HEADER + defines + shader_source("grid.frag"),
+            )
+        except moderngl.Error as e:
+            raise RenderError(f"grid shader compile failed: {e}", code="shader") from e
+
+    def _vao(
+        self, prog: moderngl.Program, inst: moderngl.Buffer, ibo: moderngl.Buffer
+    ) -> moderngl.VertexArray:
+        names = ("i_m0", "i_m1", "i_m2", "i_m3", "i_cell", "i_look", "i_extra")
+        content = [
+            (self.pos, "3f", "a_pos"),
+            (self.swell, "3f", "a_swell"),
+            (inst, " ".join(["4f"] * len(names)) + "/i", *names),
+        ]
+        return self.ctx.vertex_array(prog, content, index_buffer=ibo, index_element_size=4)
+
+    def _float_texture(self, rows: int) -> moderngl.Texture:
+        t = self.ctx.texture((self.mesh.vertex_count, rows), 2, dtype="f4")
+        t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        return t
+
+    def _array(self, comps: int, layers: int) -> moderngl.TextureArray:
+        w, h = self.tex_size
+        t = self.ctx.texture_array((w, h, max(layers, 1)), comps, alignment=1)
+        t.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        t.repeat_x = t.repeat_y = False
+        return t
+
+    def _grow(self, capacity: int) -> None:
+        """(Re)make the arrays with room for ``capacity`` avatars, re-uploading those kept."""
+        for t in self.arrays.values():
+            t.release()
+        if self.base_tex is not None:
+            self.base_tex.release()
+        self.capacity = capacity
+        self.arrays = {name: self._array(COMPONENTS[name], capacity) for name in LAYERS}
+        self.arrays["wrinkles"] = self._array(4, capacity)
+        self.base_tex = self._float_texture(capacity)
+        for layer in self.images:
+            self._write(layer)
+
+    def _write(self, layer: int) -> None:
+        w, h = self.tex_size
+        for name, data in self.images[layer].items():
+            target = self.wrinkle_layer[layer] if name == "wrinkles" else layer
+            self.arrays[name].write(data, viewport=(0, 0, target, w, h, 1), alignment=1)
+        assert self.base_tex is not None
+        uv = self.base_uv[layer].astype("f4")
+        self.base_tex.write(uv.tobytes(), viewport=(0, layer, uv.shape[0], 1), alignment=1)
+
+    def upload(self, bundle: Bundle) -> int:
+        """Put a bundle's images in the arrays; returns its layer (for ``Cell``)."""
+        layer = next(i for i in range(len(self.images) + 1) if i not in self.images)
+        if layer >= self.capacity:
+            self._grow(max(self.capacity * 2, layer + 1))
+        size = self.tex_size
+
+        def img(im: Image.Image, mode: str) -> bytes:
+            im = im.convert(mode)
+            if im.size != size:
+                im = im.resize(size, Image.Resampling.BOX)
+            return im.tobytes()
+
+        files = {
+            "face": img(bundle.texture, "RGBA"),
+            "closed": img(bundle.closed, "RGBA"),
+            "pupil": img(bundle.pupil, "RGBA"),
+            "eyeball": img(bundle.eyeball, "RGBA"),
+        }
+        if bundle.wrinkles is not None:
+            files["wrinkles"] = img(bundle.wrinkles, "RGBA")
+            used = set(self.wrinkle_layer.values())
+            self.wrinkle_layer[layer] = next(i for i in range(len(used) + 1) if i not in used)
+        self.images[layer] = files
+        # Rows go up top-down, as FaceRenderer does: v (down) samples them directly.
+        self.base_uv[layer] = np.asarray(bundle.uvset.uv, dtype=np.float64)
+        self.ipd_uv[layer] = np.asarray(bundle.uvset.ipd_uv, dtype=np.float64)
+        self._write(layer)
+        return layer
+
+    def remove(self, layer: int) -> None:
+        """Free a layer for the next upload."""
+        self.images.pop(layer, None)
+        self.base_uv.pop(layer, None)
+        self.ipd_uv.pop(layer, None)
+        self.wrinkle_layer.pop(layer, None)
+
+    def fitted(self, layers: Sequence[int]) -> tuple[F64, F64]:
+        """(base UVs (N, V, 2), IPDs (N, 2)) of ``layers``, for ``Evaluator.evaluate``."""
+        v = self.mesh.vertex_count
+        base = np.stack([self.base_uv[i] for i in layers]) if layers else np.zeros((0, v, 2))
+        ipd = np.stack([self.ipd_uv[i] for i in layers]) if layers else np.zeros((0, 2))
+        return base, ipd
+
+    def _framebuffer(self, size: tuple[int, int]) -> moderngl.Framebuffer:
+        if self._fbo is not None and self._fbo[0] == size:
+            return self._fbo[1]
+        if self._fbo is not None:
+            self._fbo[1].release()
+            for rb in self._fbo[2]:
+                rb.release()
+        color = self.ctx.renderbuffer(size, 4)
+        depth = self.ctx.depth_renderbuffer(size)
+        fbo = self.ctx.framebuffer(color_attachments=[color], depth_attachment=depth)
+        self._fbo = (size, fbo, [color, depth])
+        return fbo
+
+    def draw(
+        self,
+        cells: Sequence[Cell],
+        geometry: Geometry,
+        shape: tuple[int, int] | None = None,
+        background: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
+    ) -> Image.Image:
+        """Render ``cells`` (rows of ``geometry``) into a (columns, rows) grid; returns an
+        RGBA image of columns × rows cells."""
+        ctx = self.ctx
+        cols, rows = shape or grid_shape(len(cells))
+        size = (cols * self.cell, rows * self.cell)
+        n = len(cells)
+        if n > 128:
+            raise RenderError(f"{n} cells: at most 128 avatars per frame")
+        fbo = self._framebuffer(size)
+        fbo.use()
+        ctx.viewport = (0, 0, *size)
+        ctx.clear(*background, depth=1.0)
+        if n:
+            n_plain = self._prepare(cells, geometry, cols, rows)
+            ctx.enable(moderngl.DEPTH_TEST)
+            for i in range(4):
+                ctx.enable_direct(GL_CLIP_DISTANCE0 + i)
+            ctx.disable(moderngl.BLEND)
+            _set(self.prog, "u_layer", 0)
+            _set(self.prog, "u_first", 0)
+            self.eye_vao.render(moderngl.TRIANGLES, instances=n)
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = (  # type: ignore[assignment]
+                moderngl.SRC_ALPHA,
+                moderngl.ONE_MINUS_SRC_ALPHA,
+                moderngl.ONE,
+                moderngl.ONE_MINUS_SRC_ALPHA,
+            )
+            _set(self.prog, "u_layer", 1)
+            _set(self.plain, "u_layer", 1)
+            _set(self.plain, "u_first", 0)
+            if n_plain:
+                self.plain_vao.render(moderngl.TRIANGLES, instances=n_plain)
+            if n > n_plain:
+                _set(self.prog, "u_first", n_plain)
+                self.full_vao.render(moderngl.TRIANGLES, instances=n - n_plain)
+            for i in range(4):
+                ctx.disable_direct(GL_CLIP_DISTANCE0 + i)
+            ctx.disable(moderngl.DEPTH_TEST)
+        data = fbo.read(components=4, alignment=1)
+        return Image.frombuffer("RGBA", size, data, "raw", "RGBA", 0, -1).copy()
+
+    def _prepare(self, cells: Sequence[Cell], geo: Geometry, cols: int, rows: int) -> int:
+        """Write instance data and animated UVs, plain group first; returns its size."""
+        wl = np.asarray([self.wrinkle_layer.get(c.layer, -1) for c in cells], dtype=np.float32)
+        row = np.asarray([c.row for c in cells], dtype=np.intp)
+        full = (geo.closed[row].max(axis=1) > 0) | ((wl >= 0) & (geo.wrinkle[row] > 0))
+        order = np.argsort(full, kind="stable")
+        n_plain = int((~full).sum())
+        idx = row[order]
+        n = len(cells)
+        inst = np.empty((n, INSTANCE_FLOATS), dtype=np.float32)
+        inst[:, :16] = mvp_batch(self.mesh, geo.head[idx]).transpose(0, 2, 1).reshape(n, 16)
+        index = np.asarray([c.index for c in cells])[order]
+        inst[:, 16] = -1.0 + (2 * (index % cols) + 1) / cols
+        inst[:, 17] = 1.0 - (2 * (index // cols) + 1) / rows
+        inst[:, 18] = 1.0 / cols
+        inst[:, 19] = 1.0 / rows
+        inst[:, 20] = geo.swell[idx]
+        inst[:, 21] = geo.wrinkle[idx]
+        inst[:, 22:24] = geo.closed[idx]
+        inst[:, 24:26] = geo.pupil_offset[idx]
+        inst[:, 26] = np.asarray([c.layer for c in cells])[order]
+        inst[:, 27] = wl[order]
+        self.inst[0].write(inst.tobytes())
+        self.inst[1].write(inst[:n_plain].tobytes())
+        self.inst[2].write(inst[n_plain:].tobytes())
+        uv = np.ascontiguousarray(np.asarray(geo.uv, dtype=np.float32)[idx])
+        self.uv_tex.write(uv.tobytes(), viewport=(0, 0, uv.shape[1], n), alignment=1)
+        for i, name in enumerate(("face", "closed", "pupil", "eyeball", "wrinkles")):
+            self.arrays[name].use(i)
+        self.uv_tex.use(5)
+        assert self.base_tex is not None
+        self.base_tex.use(6)
+        return n_plain
+
+    def release(self) -> None:
+        for t in self.arrays.values():
+            t.release()
+        objs: list[moderngl.Buffer | moderngl.Texture | moderngl.VertexArray | moderngl.Program]
+        objs = [self.eye_vao, self.plain_vao, self.full_vao, self.pos, self.swell, self.ibo]
+        objs += [self.eye_ibo, *self.inst, self.uv_tex, self.prog, self.plain]
+        if self.base_tex is not None:
+            objs.append(self.base_tex)
+        for o in objs:
+            o.release()
+        if self._fbo is not None:
+            self._fbo[1].release()
+            for rb in self._fbo[2]:
+                rb.release()
