@@ -11,11 +11,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import socket
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs
 
 from starlette.types import Message, Receive, Scope, Send
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+from websockets.protocol import OPEN
 
 from mien_protocol.errors import CloseCode
 
@@ -24,7 +26,8 @@ from .settings import Settings
 if TYPE_CHECKING:
     from .realtime import Realtime
 
-TRANSPORT_KEY = "mien.transport"  # scope["extensions"] key set by websocket_protocol()
+TRANSPORT_KEY = "mien.transport"  # scope["extensions"] keys set by websocket_protocol()
+WRITE_KEY = "mien.write_frame"
 SEND_BUFFER_BYTES = 64 * 1024  # SO_SNDBUF per websocket (the kernel doubles it)
 # SO_RCVBUF per websocket: clients send small updates, and a flooder's read chunk (parsed
 # in one go by uvicorn, blocking the loop) stays a few milliseconds of work
@@ -47,11 +50,18 @@ class Connection:
     transport's buffer is empty: then a write completes without waiting, so the tick can
     write to every member in one pass and skip (never queue for) the ones that are full."""
 
-    __slots__ = ("_busy", "_send", "address", "blocked_since", "closed", "transport")
+    __slots__ = ("_busy", "_fast", "_send", "address", "blocked_since", "closed", "transport")
 
-    def __init__(self, send: Send, transport: asyncio.WriteTransport | None, address: str) -> None:
+    def __init__(
+        self,
+        send: Send,
+        transport: asyncio.WriteTransport | None,
+        address: str,
+        fast: Callable[[bytes], bool] | None = None,
+    ) -> None:
         self._send = send
         self.transport = transport
+        self._fast = fast  # writes a ready websocket frame; False once the socket is closing
         self.address = address
         self.closed = False
         self._busy = False  # only without a transport: a write task is in flight
@@ -84,6 +94,12 @@ class Connection:
     async def _write(self, payloads: list[bytes | str]) -> int:
         n = 0
         for p in payloads:
+            if self._fast is not None and isinstance(p, bytes):
+                if not self._fast(binary_frame(p)):
+                    self.closed = True
+                    return n
+                n += len(p)
+                continue
             msg: Message = (
                 {"type": "websocket.send", "bytes": p}
                 if isinstance(p, bytes)
@@ -127,8 +143,8 @@ class WsEndpoint:
         rt = self.rt
         client = scope.get("client")
         address = str(client[0]) if client else "?"
-        transport = scope.get("extensions", {}).get(TRANSPORT_KEY)
-        conn = Connection(send, transport, address)
+        ext = scope.get("extensions") or {}
+        conn = Connection(send, ext.get(TRANSPORT_KEY), address, ext.get(WRITE_KEY))
         query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
         token = (query.get("token") or [""])[0]
         accepted = counted = joined = False
@@ -216,6 +232,28 @@ async def _deny(send: Send, status: int, reason: str) -> None:
     await send({"type": "websocket.http.response.body", "body": body})
 
 
+class _LastFrame:
+    """One-entry cache: a tick writes the same payload object to every member in a row."""
+
+    payload: bytes = b""
+    framed: bytes = b"\x82\x00"
+
+
+def binary_frame(payload: bytes) -> bytes:
+    """``payload`` as one unmasked, unfragmented websocket binary frame (RFC 6455 5.2)."""
+    if payload is _LastFrame.payload:
+        return _LastFrame.framed
+    n = len(payload)
+    if n < 126:
+        head = bytes((0x82, n))
+    elif n < 65536:
+        head = bytes((0x82, 126)) + n.to_bytes(2, "big")
+    else:
+        head = bytes((0x82, 127)) + n.to_bytes(8, "big")
+    _LastFrame.payload, _LastFrame.framed = payload, head + payload
+    return _LastFrame.framed
+
+
 def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
     """uvicorn's websockets-sansio protocol, plus: the transport in the ASGI scope (so a
     tick can ask "is this socket full?"), TCP_USER_TIMEOUT and SO_SNDBUF on the socket,
@@ -242,6 +280,15 @@ def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
             scope = getattr(self, "scope", None)
             if scope is not None:
                 scope["extensions"][TRANSPORT_KEY] = self.transport
+                scope["extensions"][WRITE_KEY] = self.write_frame
+
+        def write_frame(self, framed: bytes) -> bool:
+            """Write an already framed server message (see ``binary_frame``): the frame a
+            tick sends is framed once and the same bytes go to every member's socket."""
+            if self.close_sent or self.transport.is_closing() or self.conn.state is not OPEN:
+                return False
+            self.transport.write(framed)
+            return True
 
         def data_received(self, data: bytes) -> None:
             # After our close frame the peer has nothing useful to say: if it keeps

@@ -116,14 +116,12 @@ def make_app(s: Settings, d: Any) -> tuple[FastAPI, Realtime]:
     return app, rt
 
 
-def _config(app: FastAPI, s: Settings) -> uvicorn.Config:
+def _config(app: FastAPI, s: Settings, stock: bool = False) -> uvicorn.Config:
+    options = uvicorn_options(s)
+    if stock:  # uvicorn's own protocol: no transport in the scope, no socket options
+        options["ws"] = "websockets-sansio"
     return uvicorn.Config(
-        app,
-        host="127.0.0.1",
-        port=s.port,
-        log_level="warning",
-        lifespan="on",
-        **uvicorn_options(s),
+        app, host="127.0.0.1", port=s.port, log_level="warning", lifespan="on", **options
     )
 
 
@@ -136,10 +134,10 @@ class Served:
 
 
 @contextlib.asynccontextmanager
-async def serve(s: Settings, d: Any) -> AsyncIterator[Served]:
+async def serve(s: Settings, d: Any, *, stock: bool = False) -> AsyncIterator[Served]:
     """The app on real uvicorn in this event loop."""
     app, rt = make_app(s, d)
-    server = uvicorn.Server(_config(app, s))
+    server = uvicorn.Server(_config(app, s, stock))
     task = asyncio.create_task(server.serve())
     while not server.started:
         if task.done():

@@ -266,3 +266,29 @@ async def test_metrics_text() -> None:
         ):
             assert name in text, name
         await a.ws.close()
+
+
+async def test_works_on_uvicorns_stock_protocol_too() -> None:
+    # without mien's protocol class there is no transport to ask: writes go through tasks
+    async with serve(settings(), directory(), stock=True) as srv:
+        viewer = await join(srv.url, token())
+        a = await join(srv.url, token(avatars=("a0",)))
+        await asyncio.sleep(0.1)
+        await a.ws.send(encode(StateUpdate(0, GAZE)))
+        while True:
+            frame = await viewer.binary()
+            if frame.updates:
+                break
+        assert frame.updates[0].slot == 0
+        await a.ws.close()
+        await viewer.ws.close()
+
+
+def test_binary_frame_golden_bytes() -> None:
+    from mien_server.ws import binary_frame
+
+    assert binary_frame(b"Spam") == b"\x82\x04Spam"
+    assert binary_frame(bytes(126))[:4] == b"\x82\x7e\x00\x7e"
+    assert binary_frame(bytes(70000))[:10] == b"\x82\x7f" + (70000).to_bytes(8, "big")
+    p = b"\x80\x01\x00\x00"
+    assert binary_frame(p) is binary_frame(p)  # framed once for every member

@@ -20,7 +20,9 @@ from realtime_helpers import (
     directory,
     join,
     raw_handshake,
+    serve,
     serve_subprocess,
+    settings,
     token,
 )
 
@@ -177,3 +179,18 @@ async def test_stalled_clients_are_released_while_fast_ones_stay_fast() -> None:
     assert left <= 5 + 5  # the 200 stalled sockets are gone on the server's side
     assert max(p99s) < 0.050
     assert peak < base_rss + 64 * 2**20
+
+
+async def test_a_client_that_never_answers_pings_is_dropped() -> None:
+    s = settings(ping_interval_s=0.4, ping_timeout_s=0.4)
+    async with serve(s, directory()) as srv:
+        assert srv.rt is not None
+        port = int(srv.url.rsplit(":", 1)[1])
+        mute = await raw_handshake(port, token())  # never reads, so never pongs
+        live = await join(srv.url, token())  # websockets answers pings by itself
+        await asyncio.sleep(0.2)
+        assert len(srv.rt.connections) == 2
+        await asyncio.sleep(1.6)
+        assert len(srv.rt.connections) == 1  # the mute one is gone, the live one stays
+        await live.ws.close()
+        mute.close()
