@@ -172,7 +172,7 @@ class WsEndpoint:
             refusal = (
                 exc
                 if isinstance(exc, Refusal)
-                else Refusal(CloseCode.POLICY_VIOLATION, "handshake timed out")
+                else Refusal(CloseCode.TRY_AGAIN_LATER, "handshake timed out")
             )
             rt.count_close(refusal.code)
             if not accepted:

@@ -239,11 +239,12 @@ async def test_handshake_timeout() -> None:
     async with serve(settings(handshake_timeout_s=0.3), d) as srv:
         ws = await connect(f"{srv.url}/ws?token={token()}")  # never sends its hello
         code, reason = await closed_with(ws)
-        assert code == CloseCode.POLICY_VIOLATION and "handshake" in reason
+        # 1013: worth a retry (the directory may be the slow one, as below)
+        assert code == CloseCode.TRY_AGAIN_LATER and "handshake" in reason
         d.delay_s = 0.5  # a directory slower than the timeout
         ws = await connect(f"{srv.url}/ws?token={token()}")
         code, _ = await closed_with(ws)
-        assert code == CloseCode.POLICY_VIOLATION
+        assert code == CloseCode.TRY_AGAIN_LATER
 
 
 async def test_metrics_text() -> None:
