@@ -10,29 +10,21 @@ from pathlib import Path
 from typing import Any
 
 import uvicorn
-from uvicorn.config import WS_PROTOCOLS
 
 from mien_server.app import create_app
 from mien_server.settings import Settings
-
-
-def ws_protocol() -> str:
-    # The sans-I/O implementation is leaner per connection; older uvicorns lack it.
-    return "websockets-sansio" if "websockets-sansio" in WS_PROTOCOLS else "websockets"
+from mien_server.ws import uvicorn_options
 
 
 def uvicorn_config(settings: Settings, *, log_level: str = "info", **extra: Any) -> uvicorn.Config:
-    """uvicorn options for ``create_app(settings)``: permessage-deflate off (it doubles CPU
-    and saves nothing on small binary frames), frame cap and pings from the settings."""
+    """uvicorn options for ``create_app(settings)``: the realtime side's websocket protocol
+    (stalled peers aborted, TCP_USER_TIMEOUT, one framing per broadcast), permessage-deflate
+    off (it doubles CPU and saves nothing on small binary frames), frame cap and pings."""
     return uvicorn.Config(
         create_app(settings),
         host=settings.host,
         port=settings.port,
-        ws=ws_protocol(),  # type: ignore[arg-type]
-        ws_per_message_deflate=False,
-        ws_max_size=settings.max_frame_bytes,
-        ws_ping_interval=settings.ping_interval_s,
-        ws_ping_timeout=settings.ping_timeout_s,
+        **uvicorn_options(settings),
         timeout_graceful_shutdown=5,
         log_level=log_level,
         **extra,
