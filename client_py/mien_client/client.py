@@ -61,8 +61,9 @@ FATAL_CODES = frozenset(
     }
 )
 
-#: Called with every message as received (bytes or text) and its monotonic time.
-Tap = Callable[[bytes | str, float], None]
+#: Called with every message as received (bytes or text) and its monotonic time; a
+#: ``listener`` is called with the time after a binary message changed the view.
+Tap = Callable[[bytes | str, float], object]
 
 
 class RoomClient:
@@ -79,6 +80,7 @@ class RoomClient:
         give_up_after: float | None = None,
         send_interval: float = 1 / 60,
         tap: Tap | None = None,
+        listener: Callable[[float], None] | None = None,
     ) -> None:
         self.api = api
         self.access = access
@@ -88,6 +90,7 @@ class RoomClient:
         self.give_up_after = give_up_after
         self.send_interval = send_interval
         self.tap = tap
+        self.listener = listener
         self.view = RoomView()
         self.wanted: dict[str, Fields] = {a.avatar_id: Fields() for a in self.avatars}
         self.outboxes = {a.avatar_id: Outbox() for a in self.avatars}
@@ -229,6 +232,8 @@ class RoomClient:
         elif isinstance(bin_msg, Ping):
             reply = Pong(bin_msg.nonce)
         self._changed.set()
+        if self.listener is not None:
+            self.listener(time.monotonic())
         return reply
 
     async def _join(self) -> None:
