@@ -9,7 +9,7 @@ const same = (a, b) => JSON.stringify(a) === JSON.stringify(b);
 
 export class Sender {
   /** `send(msg) -> bool` (false when not connected); `now()` ms; `later(fn, ms)`. */
-  constructor(send, { intervalMs = 33, now = () => performance.now(), later = setTimeout } = {}) {
+  constructor(send, { intervalMs = 33, now = () => performance.now(), later = (fn, ms) => setTimeout(fn, ms) } = {}) {
     Object.assign(this, { send, intervalMs, now, later });
     this.desired = new Map(); // slot -> full fields
     this.sent = new Map(); // slot -> fields as last sent (quantised)

@@ -7,6 +7,7 @@ tests skip and say why."""
 from __future__ import annotations
 
 import base64
+import json
 import os
 import shutil
 import socket
@@ -191,3 +192,39 @@ def decode_pixels(b64: str, size: int) -> np.ndarray:
 def copy_bundle(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst, dirs_exist_ok=True)
     return dst
+
+
+def open_room_page(browser: Any, url: str, face: dict[str, Any] | None = None) -> Any:
+    """A page in a fresh browser context (its own localStorage) at ``url``; ``face`` (an
+    avatar as the REST API created it) is saved there as this browser's chosen face."""
+    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    if face is not None:
+        saved = {"id": face["id"], "name": face["name"], "owner_token": face["owner_token"]}
+        context.add_init_script(
+            f"""localStorage.setItem("mien.faces", JSON.stringify([{json.dumps(saved)}]));
+            localStorage.setItem("mien.face", {json.dumps(face["id"])});"""
+        )
+    page = context.new_page()
+    logs: list[str] = []
+    page.on("console", lambda m: logs.append(f"{m.type}: {m.text}"))
+    page.on("pageerror", lambda e: logs.append(f"pageerror: {e}"))
+    page.mien_logs = logs
+    page.goto(url)
+    page.wait_for_function("window.mienTest !== undefined", timeout=30_000)
+    return page
+
+
+def wait_members(page: Any, n: int, timeout_s: float = 20.0) -> list[dict[str, Any]]:
+    """Wait until the page shows ``n`` members, each with its face loaded and drawn."""
+    page.wait_for_function(
+        f"""(() => {{ try {{ const m = mienTest.members();
+            return m.length === {n} && m.every((x) => x.drawn); }}
+            catch {{ return false; }} }})()""",
+        timeout=timeout_s * 1000,
+    )
+    members: list[dict[str, Any]] = page.evaluate("mienTest.members()")
+    return members
+
+
+def errors_in(page: Any) -> list[str]:
+    return [e for e in page.mien_logs if e.startswith(("error", "pageerror"))]

@@ -1,0 +1,236 @@
+"""Two browsers in one room through a real server: page A sets "happy" with its button and
+page B's canvas shows A's face smiling — B gets the frame within one server tick and
+draws it in its next animation frame (the latency is measured and printed) — and the
+settled face on B's canvas is the Python renderer's happy face (MAE <= 2/255). A's other
+controls reach B as well: blink (key B), wink, eye contact, head drag, weight sliders; and
+the bandwidth readout shows what each avatar costs."""
+
+from __future__ import annotations
+
+import random
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from browser_helpers import (
+    create_room,
+    decode_pixels,
+    errors_in,
+    launch_browser,
+    open_room_page,
+    playwright_or_skip,
+    room_link,
+    running_server,
+    upload_bundle,
+    wait_members,
+)
+
+from mien_face import animation
+from mien_face.bundle import Bundle, make_bundle
+from mien_face.images import load_image
+from mien_face.render.context import create_context
+from mien_face.render.renderer import FaceRenderer
+from mien_face.synthetic import make_face
+
+pytestmark = [pytest.mark.browser, pytest.mark.gl, pytest.mark.slow]
+
+TICK_HZ = 30.0
+TRIALS = 7
+ASTRONAUT_PUPILS = (203.0, 100.6, 246.0, 103.6)  # as in tests/face/portraits.py
+ASTRONAUT_NOSE = (224.0, 126.0)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    with running_server(tmp_path_factory.mktemp("server"), tick_hz=TICK_HZ) as srv:
+        yield srv
+
+
+@pytest.fixture(scope="module")
+def faces(server: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    import skimage
+
+    root = tmp_path_factory.mktemp("bundles")
+    photo = load_image(Path(skimage.__file__).parent / "data" / "astronaut.png")
+    make_bundle(photo, ASTRONAUT_PUPILS, nose=ASTRONAUT_NOSE, name="astronaut").write(root / "a")
+    im, pupils, nose = make_face(2)
+    closed, _, _ = make_face(2, closed=True)
+    make_bundle(im, pupils, nose=nose, eyes_closed=closed, name="synthetic-2").write(root / "b")
+    return {"a": upload_bundle(server.url, root / "a"), "b": upload_bundle(server.url, root / "b")}
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    sync_playwright = playwright_or_skip()
+    with sync_playwright() as p:
+        br = launch_browser(p)
+        yield br
+        br.close()
+
+
+@pytest.fixture(scope="module")
+def room_pages(server: Any, faces: dict[str, Any], browser: Any) -> Iterator[tuple[Any, Any]]:
+    link = room_link(server.url, create_room(server.url, "two pages"))
+    a = open_room_page(browser, link, faces["a"])
+    b = open_room_page(browser, link, faces["b"])
+    wait_members(a, 2)
+    wait_members(b, 2)
+    yield a, b
+    a.context.close()
+    b.context.close()
+
+
+def slot_of(page: Any, avatar_id: str) -> int:
+    for m in page.evaluate("mienTest.members()"):
+        if m["avatarId"] == avatar_id:
+            return int(m["slot"])
+    raise AssertionError(f"{avatar_id} is not in the room on this page")
+
+
+def fields_on(page: Any, avatar_id: str) -> dict[str, Any]:
+    for m in page.evaluate("mienTest.members()"):
+        if m["avatarId"] == avatar_id:
+            return dict(m["fields"])
+    raise AssertionError(avatar_id)
+
+
+def wait_fields(page: Any, avatar_id: str, pred: Any, timeout_s: float = 5.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        f = fields_on(page, avatar_id)
+        if pred(f):
+            return f
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{avatar_id} never reached the expected state: {f}")
+        time.sleep(0.02)
+
+
+def frame_interval_s(page: Any) -> float:
+    n0 = page.evaluate("mienTest.view().stage.frames")
+    time.sleep(1.0)
+    n1 = page.evaluate("mienTest.view().stage.frames")
+    return 1.0 / max(1, n1 - n0)
+
+
+def test_happy_on_a_shows_on_b_within_a_tick_and_a_frame(
+    room_pages: tuple[Any, Any], faces: dict[str, Any], server: Any, tmp_path: Path
+) -> None:
+    a, b = room_pages
+    a_id = faces["a"]["id"]
+    frame_s = frame_interval_s(b)
+    slot = slot_of(b, a_id)
+    size = int(b.evaluate("mienTest.tileSize()"))
+    time.sleep(0.5)
+    neutral_px = decode_pixels(b.evaluate(f"mienTest.tilePixels({slot})"), size)
+    trials = []
+    for _ in range(TRIALS):
+        a.click("[data-expression=neutral]")
+        wait_fields(b, a_id, lambda f: f["expressions"] == [])
+        time.sleep(0.2 + 0.37 * random.random())  # land anywhere within a tick
+        b.evaluate(f"() => {{ window.__watch = mienTest.watchExpression({a_id!r}, 'happy'); }}")
+        a.click("[data-expression=happy]")
+        seen = b.evaluate(
+            "Promise.race([window.__watch, new Promise((_, no) => setTimeout(no, 5000))])"
+        )
+        clicked = a.evaluate("mienTest.lastClickAt")
+        assert seen["drawn"] >= seen["received"] >= clicked
+        assert seen["weight"] > 0
+        trials.append(((seen["received"] - clicked) / 1000, (seen["drawn"] - clicked) / 1000))
+    to_frame = sorted(t[0] for t in trials)
+    to_drawn = sorted(t[1] for t in trials)
+    budget = 1 / TICK_HZ + frame_s
+    print(
+        f"\nA clicks happy -> B receives the frame: median {to_frame[TRIALS // 2] * 1000:.1f} ms, "
+        f"max {to_frame[-1] * 1000:.1f} ms; B draws A smiling: median "
+        f"{to_drawn[TRIALS // 2] * 1000:.1f} ms, max {to_drawn[-1] * 1000:.1f} ms "
+        f"({TRIALS} trials; tick {1000 / TICK_HZ:.1f} ms, B's frame {frame_s * 1000:.1f} ms)"
+    )
+    # A tick plus a frame, and 50 ms for the click handler, two websocket hops and the
+    # event loops of three processes sharing two CPU cores.
+    assert to_drawn[-1] <= budget + 0.05, f"{to_drawn[-1]:.3f}s > {budget:.3f}s + 50 ms"
+
+    # Settled, B's tile of A is the Python renderer's happy face at the same size.
+    time.sleep(1.5)
+    js = decode_pixels(b.evaluate(f"mienTest.tilePixels({slot})"), size)
+    bundle_dir = tmp_path / "a"
+    bundle_dir.mkdir()
+    for name, url in faces["a"]["assets"].items():
+        (bundle_dir / name).write_bytes(httpx.get(server.url + url).raise_for_status().content)
+    r = FaceRenderer(create_context(), size)
+    try:
+        gpu = r.upload(Bundle.read(bundle_dir))
+        happy = np.asarray(r.render_state(gpu, animation.state(r.lib, expressions={"happy": 1})))
+    finally:
+        r.release()
+    mae = np.abs(js.astype(float) - happy.astype(float)).mean(axis=(0, 1))
+    moved = np.abs(js.astype(float) - neutral_px.astype(float)).mean(axis=(0, 1))
+    print(
+        f"B's tile of A ({size}px) vs Python happy: MAE {mae.round(3)}; vs neutral {moved.round(3)}"
+    )
+    assert mae.max() <= 2.0
+    assert moved.max() > 3 * mae.max(), "B's tile did not change from neutral"
+    assert not errors_in(a) and not errors_in(b), (a.mien_logs, b.mien_logs)
+
+
+def test_own_controls_reach_the_other_page(
+    room_pages: tuple[Any, Any], faces: dict[str, Any]
+) -> None:
+    a, b = room_pages
+    a_id, b_id = faces["a"]["id"], faces["b"]["id"]
+    # Blink with the B key: both eyes close, then open again.
+    a.locator("body").press("b")
+    wait_fields(b, a_id, lambda f: f["eyes"] == [1, 1])
+    wait_fields(b, a_id, lambda f: f["eyes"] == [0, 0])
+    # Wink: one eye only.
+    a.click("#wink-left")
+    wait_fields(b, a_id, lambda f: f["eyes"] == [1, 0])
+    wait_fields(b, a_id, lambda f: f["eyes"] == [0, 0])
+    # Two expressions at once from the weight sliders.
+    a.click("[data-expression=neutral]")
+    a.fill("[data-weight=surprise]", "0.6")
+    a.fill("[data-weight=fear]", "0.4")
+    f = wait_fields(b, a_id, lambda f: len(f["expressions"]) == 2)
+    assert {int(i): round(w, 2) for i, w in f["expressions"]} == {2: 0.6, 3: 0.4}
+    # Eye contact with B: A's gaze turns toward B's tile on A's screen.
+    a.select_option("#gaze-mode", str(slot_of(a, b_id)))
+    f = wait_fields(b, a_id, lambda f: abs(f["gaze"][0]) > 0.3)
+    a_tile = a.evaluate(f"mienTest.view().stage.cssRect({slot_of(a, a_id)})")
+    b_tile = a.evaluate(f"mienTest.view().stage.cssRect({slot_of(a, b_id)})")
+    assert (f["gaze"][0] > 0) == (b_tile["x"] > a_tile["x"]), (f, a_tile, b_tile)
+    a.select_option("#gaze-mode", "ahead")
+    wait_fields(b, a_id, lambda f: f["gaze"] == [0, 0])
+    # Head pose: drag A's own face to the right and up.
+    box = a.locator(".stage-canvas").bounding_box()
+    cx, cy = (
+        box["x"] + a_tile["x"] + a_tile["size"] / 2,
+        box["y"] + a_tile["y"] + a_tile["size"] / 2,
+    )
+    a.mouse.move(cx, cy)
+    a.mouse.down()
+    a.mouse.move(cx + 60, cy - 40, steps=6)
+    a.mouse.up()
+    f = wait_fields(b, a_id, lambda f: f["head"][0] > 10 and f["head"][1] > 5)
+    a.dblclick(".stage-canvas", position={"x": a_tile["x"] + 20, "y": a_tile["y"] + 20})
+    wait_fields(b, a_id, lambda f: f["head"] == [0, 0, 0])
+    assert not errors_in(a) and not errors_in(b), (a.mien_logs, b.mien_logs)
+
+
+def test_bandwidth_readout(room_pages: tuple[Any, Any], faces: dict[str, Any]) -> None:
+    a, b = room_pages
+    a.select_option("#gaze-mode", "pointer")
+    for k in range(20):
+        a.mouse.move(100 + 30 * k, 200 + 10 * (k % 3))
+        time.sleep(0.05)
+    rows = b.locator("#readout tbody tr")
+    assert rows.count() == 2
+    total = b.inner_text("#total-bps")
+    print(
+        f"\nB's readout while A's gaze follows the pointer: total {total}; "
+        + "; ".join(rows.nth(i).inner_text().replace("\t", " ") for i in range(rows.count()))
+    )
+    assert total.endswith("B/s") and float(total.split()[0]) > 0
+    a.select_option("#gaze-mode", "ahead")
