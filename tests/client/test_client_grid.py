@@ -1,0 +1,96 @@
+"""The room grid renderer: a cell shows exactly what FaceRenderer draws for the same state
+(with full-size textures), and a room of many avatars is three draw calls, not one per
+avatar."""
+
+from __future__ import annotations
+
+import moderngl
+import numpy as np
+import pytest
+
+from mien_client.grid import Cell, GridRenderer, grid_shape, mvp_batch
+from mien_face.animation import Evaluator, state
+from mien_face.bundle import Bundle, make_bundle
+from mien_face.expressions import default_library
+from mien_face.mesh import default_mesh
+from mien_face.render.camera import mvp
+from mien_face.render.renderer import FaceRenderer
+from mien_face.synthetic import make_face
+
+pytestmark = pytest.mark.gl
+LIB = default_library()
+STATES = [
+    state(LIB),
+    state(LIB, expressions={"happy": 1.0}, gaze=(0.6, 0.2)),
+    state(LIB, expressions={"surprise": 0.7}, eyes=(1.0, 0.0), head=(25, -8, 6)),
+    state(LIB, expressions={"anger": 0.5, "fear": 0.4}, eyes=(0.5, 0.5), head=(-40, 15, -10)),
+]
+
+
+@pytest.fixture(scope="module")
+def faces() -> list[Bundle]:
+    out = []
+    for seed in (3, 8):
+        im, pupils, nose = make_face(seed)
+        closed, _, _ = make_face(seed, closed=True)
+        out.append(make_bundle(im, pupils, nose=nose, eyes_closed=closed))
+    return out
+
+
+def test_grid_shape_and_batched_camera() -> None:
+    assert [grid_shape(n) for n in (0, 1, 2, 5, 10, 100)] == [
+        (1, 1),
+        (1, 1),
+        (2, 1),
+        (3, 2),
+        (4, 3),
+        (10, 10),
+    ]
+    heads = np.array([[0.0, 0.0, 0.0], [30.0, -10.0, 5.0], [-60.0, 40.0, -40.0]])
+    m = default_mesh()
+    for h, got in zip(heads, mvp_batch(m, heads), strict=True):
+        np.testing.assert_allclose(got, mvp(m, h), atol=1e-12)
+
+
+def test_a_cell_is_what_face_renderer_draws(gl: moderngl.Context, faces: list[Bundle]) -> None:
+    size = 96
+    fr = FaceRenderer(gl, size)
+    grid = GridRenderer(gl, size, texture_width=default_mesh().texture_size[0])
+    ev = Evaluator(LIB)
+    try:
+        layers = [grid.upload(b) for b in faces]
+        avatars = [fr.upload(b) for b in faces]
+        cells = [Cell(layers[i % 2], i, i) for i in range(len(STATES))]
+        base, ipd = grid.fitted([c.layer for c in cells])
+        geo = ev.evaluate(np.stack(STATES), base, ipd, dtype=np.float32)
+        img = np.asarray(grid.draw(cells, geo, (2, 2)), dtype=np.int16)
+        for i, row in enumerate(STATES):
+            want = np.asarray(fr.render_state(avatars[i % 2], row), dtype=np.int16)
+            y, x = divmod(i, 2)
+            got = img[y * size : (y + 1) * size, x * size : (x + 1) * size]
+            assert np.abs(got - want).mean() < 0.05, f"cell {i}"
+    finally:
+        fr.release()
+        grid.release()
+
+
+def test_draw_calls_do_not_grow_with_the_room(gl: moderngl.Context, faces: list[Bundle]) -> None:
+    grid = GridRenderer(gl, 32, capacity=4)  # grows its arrays as avatars arrive
+    calls: list[int] = []
+    try:
+        layers = [grid.upload(faces[i % 2]) for i in range(40)]
+        rows = np.stack([STATES[i % 4] for i in range(40)])
+        base, ipd = grid.fitted(layers)
+        geo = Evaluator(LIB).evaluate(rows, base, ipd, dtype=np.float32)
+        for vao in (grid.eye_vao, grid.plain_vao, grid.full_vao):
+            orig = vao.render
+
+            def counted(*a: object, _orig: object = orig, **k: object) -> None:
+                calls.append(1)
+                _orig(*a, **k)  # type: ignore[operator]
+
+            vao.render = counted  # type: ignore[method-assign]
+        img = grid.draw([Cell(layer, i, i) for i, layer in enumerate(layers)], geo)
+        assert img.size == (7 * 32, 6 * 32) and len(calls) == 3
+    finally:
+        grid.release()
