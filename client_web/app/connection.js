@@ -11,9 +11,10 @@ export const BACKOFF_S = [0.5, 1, 2, 4, 8, 10];
 
 export class Connection {
   /** `getToken()` -> Promise<join token>; `claims()` -> [{avatar_id, owner_token}];
-   * handlers: onControl(msg), onBinary(msg, size), onStatus({state, text, fatal}). */
-  constructor({ wsUrl, getToken, claims, onControl, onBinary, onStatus }) {
-    Object.assign(this, { wsUrl, getToken, claims, onControl, onBinary, onStatus });
+   * handlers: onOpen(), onControl(msg), onBinary(msg, size), onStatus({state, text, fatal}). */
+  constructor({ wsUrl, getToken, claims, onControl, onBinary, onStatus, onOpen }) {
+    Object.assign(this, { wsUrl, getToken, claims, onControl, onBinary, onStatus, onOpen });
+    this.reconnecting = false;
     this.ws = null;
     this.attempt = 0;
     this.stopped = false;
@@ -80,6 +81,7 @@ export class Connection {
     ws.binaryType = "arraybuffer";
     this.ws = ws;
     ws.onopen = () => {
+      this.onOpen?.();
       const hello = { type: "hello", version: PROTOCOL_VERSION, token, claims: this.claims() };
       ws.send(encodeControl(hello));
     };

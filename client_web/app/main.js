@@ -27,8 +27,11 @@ async function libraryJSON() {
 
 const getFace = () => (facePromise ??= libraryJSON().then((lib) => loadFace({ libraryJSON: lib })));
 
+const shown = []; // every message shown, oldest first (the tests read it)
+
 export function showMessage(text, { autoHide = false } = {}) {
   clearTimeout(hideTimer);
+  if (text) shown.push(text);
   if (!text) {
     messageEl.hidden = true;
     messageEl.textContent = "";
@@ -83,6 +86,6 @@ async function route() {
   }
 }
 
-installTestHook(getFace, { view: () => view, TEXT });
+installTestHook(getFace, { view: () => view, TEXT, messages: shown });
 window.addEventListener("hashchange", route);
 route();

@@ -43,6 +43,10 @@ export class RoomView {
       onControl: (msg, size) => this.control(msg, size),
       onBinary: (msg, size) => this.binary(msg, size),
       onStatus: (s) => this.onStatus(s),
+      onOpen: () => {
+        this.state.reset();
+        this.fresh = true;
+      },
     });
     this.lastSent = 0;
     this.readoutTimer = setInterval(() => this.readout(), 500);
@@ -115,11 +119,10 @@ export class RoomView {
   control(msg, size) {
     this.meter.add(performance.now(), "total", size + wsOverhead(size));
     if (msg.type !== "roster") return;
-    const first = this.state.driven.size === 0 && msg.driven.length > 0;
     this.state.onRoster(msg);
     document.getElementById("room-name").textContent = `room ${msg.room}`;
     for (const slot of this.state.members.keys()) this.seat(slot);
-    if (first) this.sender.resend();
+    this.resendIfFresh();
   }
 
   binary(msg, size) {
@@ -136,8 +139,18 @@ export class RoomView {
     for (const slot of res.joined) this.seat(slot);
     for (const slot of res.updated) this.retarget(slot, res.reset);
     if (res.joined.length || res.left.length) this.controls.refreshMembers();
-    if (res.reset && this.ownSlot() !== null) this.sender.resend();
+    if (res.reset) this.resendIfFresh();
     for (const w of this.watchers) w.received(msg, now);
+  }
+
+  /** A new connection knows nothing of our target (a restarted server, another slot):
+   * once both its Roster and its Snapshot are in, send all of it again. */
+  resendIfFresh() {
+    const own = this.ownSlot();
+    if (!this.fresh || !this.state.synced || own === null) return;
+    this.fresh = false;
+    this.sender.rebase(own);
+    this.retarget(own);
   }
 
   /** Own slot: the server's state overlaid with what we asked for. */

@@ -23,6 +23,15 @@ export class Sender {
     this.schedule(slot);
   }
 
+  /** After a (re)connect our avatar may sit in another slot and the server knows none
+   * of our target: move everything we asked for to `slot` and send it all again. */
+  rebase(slot) {
+    const all = {};
+    for (const f of this.desired.values()) Object.assign(all, f);
+    this.desired = new Map([[slot, all]]);
+    this.resend();
+  }
+
   /** After a (re)connect the server knows nothing of us: send everything again. */
   resend() {
     this.sent.clear();

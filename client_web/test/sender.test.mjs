@@ -54,3 +54,14 @@ test("resend after a reconnect sends the whole target", () => {
   advance(50);
   assert.deepStrictEqual(Object.keys(sent.at(-1).fields).sort(), ["expressions", "eyes"]);
 });
+
+test("rebase moves the target to a new slot after a reconnect", () => {
+  const { s, sent, advance } = rig();
+  s.set(5, { expressions: [[4, 1]] });
+  advance(50);
+  s.rebase(2);
+  advance(50);
+  assert.equal(sent.at(-1).slot, 2);
+  assert.deepStrictEqual(sent.at(-1).fields, { expressions: [[4, 1]] });
+  assert.deepStrictEqual([...s.desired.keys()], [2]);
+});
