@@ -302,6 +302,7 @@ class RoomClient:
                     await ws.close(int(e.code), e.message[:120])
                     refusal = JoinRefused(int(e.code), e.message)
                 self._ready.clear()
+                self.view.synced = False  # until the next connection's Snapshot
                 self._ws = None
                 if self._closing:
                     return

@@ -143,7 +143,10 @@ def cmd_bot(args: argparse.Namespace) -> int:
         except OSError as e:
             raise CommandError(f"cannot read {args.photo}: {e.strerror}") from None
     if args.script and args.script not in ("meeting", "continuous"):
-        _events(args, 0)  # a bad script file fails now, before any avatar is made
+        try:
+            _events(args, 0)  # a bad script file fails now, before any avatar is made
+        except ClientError as e:
+            raise CommandError(e.message) from None
 
     async def main() -> int:
         async with Api(args.server) as api:

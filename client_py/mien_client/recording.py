@@ -277,7 +277,7 @@ def read_recording(path: Path, *, salvage: bool = False) -> Recording:
             payload = cur.need(n, "payload")
             crc = int.from_bytes(cur.need(4, "checksum"), "little")
         except EOFError:
-            return _cut(rec, path, index, start, salvage, "is cut short")
+            return _cut(rec, path, index, start, salvage, "is cut short (the file is truncated)")
         except ValueError as e:
             return _cut(rec, path, index, start, salvage, f"is damaged ({e})")
         if zlib.crc32(data[start : cur.pos - 4]) != crc:
@@ -329,7 +329,7 @@ def read_recording(path: Path, *, salvage: bool = False) -> Recording:
             index,
             cur.pos,
             salvage,
-            "is missing (no END record: the recorder did not finish)",
+            "is missing: no END record (the file is truncated, or the recorder did not finish)",
         )
     if cur.pos != len(data):
         raise RecordingError(f"{path}: {len(data) - cur.pos} byte(s) after the END record")

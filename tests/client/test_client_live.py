@@ -165,7 +165,9 @@ async def test_clients_reconnect_after_a_server_restart(tmp_path: Path) -> None:
             await asyncio.sleep(0.3)  # both now retry against a closed port
             assert not viewer.joined
             await asyncio.to_thread(srv.start)  # same port, same data folder
-            await viewer.wait_for(lambda v: v.synced and bool(v.members), timeout=20)
+            await viewer.wait_for(
+                lambda v: viewer.connects == 2 and v.synced and bool(v.members), timeout=20
+            )
             await bot.client.wait_joined(timeout=20)
             assert viewer.connects == 2 and bot.client.connects == 2
             bot.set_expression("surprise")

@@ -57,7 +57,7 @@ def test_truncated_file_says_where_and_salvage_keeps_the_prefix(tmp_path: Path) 
         p.write_bytes(data[:cut])
         with pytest.raises(RecordingError) as e:
             read_recording(p)
-        assert "cut short" in e.value.message or "no END record" in e.value.message
+        assert "truncated" in e.value.message
         assert "record" in e.value.message
     p.write_bytes(data[: len(data) - 80])
     rec = read_recording(p, salvage=True)
