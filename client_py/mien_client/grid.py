@@ -124,14 +124,17 @@ class GridRenderer:
         self.pos = ctx.buffer(m.vertices.astype("f4").tobytes())
         self.swell = ctx.buffer(m.swell.astype("f4").tobytes())
         self.ibo = ctx.buffer(m.triangles.astype("i4").tobytes())
-        self.eye_ibo = ctx.buffer(m.triangles[m.eye_triangles].astype("i4").tobytes())
+        eye = np.zeros(len(m.triangles), dtype=bool)
+        eye[m.eye_triangles] = True
+        self.eye_ibo = ctx.buffer(m.triangles[eye].astype("i4").tobytes())
+        self.rest_ibo = ctx.buffer(m.triangles[~eye].astype("i4").tobytes())
         # Instance data three times: all cells (pupil layer), then the plain and the full
         # face-layer groups, each from its instance 0 (GL 3.3 has no base instance).
         self.inst = [ctx.buffer(reserve=128 * INSTANCE_FLOATS * 4, dynamic=True) for _ in "abc"]
         self.uv_tex = self._float_texture(128)
         self.eye_vao = self._vao(self.prog, self.inst[0], self.eye_ibo)
-        self.plain_vao = self._vao(self.plain, self.inst[1], self.ibo)
-        self.full_vao = self._vao(self.prog, self.inst[2], self.ibo)
+        self.plain_vao = self._vao(self.plain, self.inst[1], self.rest_ibo)
+        self.full_vao = self._vao(self.prog, self.inst[2], self.rest_ibo)
         for prog in (self.prog, self.plain):
             for i, name in enumerate(("u_face", "u_closed", "u_pupil", "u_eyeball", "u_wrinkles")):
                 _set(prog, name, i)
@@ -285,7 +288,7 @@ class GridRenderer:
             for i in range(4):
                 ctx.enable_direct(GL_CLIP_DISTANCE0 + i)
             ctx.disable(moderngl.BLEND)
-            _set(self.prog, "u_layer", 0)
+            _set(self.prog, "u_layer", 2)
             _set(self.prog, "u_first", 0)
             self.eye_vao.render(moderngl.TRIANGLES, instances=n)
             ctx.enable(moderngl.BLEND)
@@ -348,7 +351,7 @@ class GridRenderer:
             t.release()
         objs: list[moderngl.Buffer | moderngl.Texture | moderngl.VertexArray | moderngl.Program]
         objs = [self.eye_vao, self.plain_vao, self.full_vao, self.pos, self.swell, self.ibo]
-        objs += [self.eye_ibo, *self.inst, self.uv_tex, self.prog, self.plain]
+        objs += [self.eye_ibo, self.rest_ibo, *self.inst, self.uv_tex, self.prog, self.plain]
         if self.base_tex is not None:
             objs.append(self.base_tex)
         for o in objs:

@@ -17,7 +17,7 @@ in vec4 i_extra;    // pupil offset u, v; texture layer; wrinkle layer (-1: none
 
 uniform sampler2D u_uv;    // RG32F, V × instances: animated UVs
 uniform sampler2D u_base;  // RG32F, V × layers: fitted UVs
-uniform int u_layer;       // 0: pupil layer, 1: face layer
+uniform int u_layer;       // 0: pupil layer, 1: face layer, 2: both (eye triangles)
 uniform int u_first;       // row of u_uv that instance 0 of this draw reads
 uniform float u_recess;    // how far the pupil layer sits behind the face
 
@@ -26,6 +26,7 @@ out vec2 v_base;
 out float v_x;
 flat out vec4 v_look;
 flat out vec2 v_layers;
+flat out vec2 v_pupil;
 
 void main() {
     mat4 m = mat4(i_m0, i_m1, i_m2, i_m3);
@@ -42,6 +43,7 @@ void main() {
     v_x = a_pos.x;
     v_look = i_look;
     v_layers = i_extra.zw;
+    v_pupil = i_extra.xy;
     vec4 c = m * vec4(p, 1.0);
     gl_ClipDistance[0] = c.w + c.x;
     gl_ClipDistance[1] = c.w - c.x;
