@@ -1,5 +1,5 @@
 """Local animation of a whole room with mien_face, vectorised over its avatars: one state
-row per slot (128 rows, the protocol's slot limit), targets taken from a ``RoomView``,
+row per slot (rows grow with the highest slot seen), targets taken from a ``RoomView``,
 ``step(dt)`` advances every present avatar in one numpy call, ``geometry`` evaluates them
 all in one matrix product. An avatar that joins appears at its target (nobody saw it
 before); one already present keeps animating toward its new target, also across a
@@ -8,6 +8,7 @@ resync, so a Snapshot never makes a face jump."""
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from mien_client.view import RoomView
 from mien_face.animation import HEAD_LIMITS, Evaluator, Geometry, advance, rates, width
@@ -36,21 +37,36 @@ def fields_row(lib: ExpressionLibrary, f: Fields) -> tuple[F64, float]:
 class RoomAnimator:
     """Current and target state of every slot; ``slots`` are the present ones, ascending."""
 
+    current: F64  # (rows, F)
+    target: F64  # (rows, F)
+    speed: F64  # (rows,) gaze speed per second
+    present: npt.NDArray[np.bool_]  # (rows,)
+
     def __init__(self, lib: ExpressionLibrary) -> None:
         self.lib = lib
         self.evaluator = Evaluator(lib)
         self.rates = rates(lib)
-        f = width(lib)
-        self.current = np.zeros((MAX_SLOTS, f))
-        self.target = np.zeros((MAX_SLOTS, f))
-        self.speed = np.full(MAX_SLOTS, lib.gaze_speed)
-        self.present = np.zeros(MAX_SLOTS, dtype=bool)
+        self._alloc(MAX_SLOTS)
+
+    def _alloc(self, rows: int) -> None:
+        f = width(self.lib)
+        old = getattr(self, "current", None)
+        current, target = np.zeros((rows, f)), np.zeros((rows, f))
+        speed = np.full(rows, self.lib.gaze_speed)
+        present = np.zeros(rows, dtype=bool)
+        if old is not None:
+            n = old.shape[0]
+            current[:n], target[:n] = self.current, self.target
+            speed[:n], present[:n] = self.speed, self.present
+        self.current, self.target, self.speed, self.present = current, target, speed, present
 
     @property
     def slots(self) -> list[int]:
         return [int(s) for s in np.flatnonzero(self.present)]
 
     def set_target(self, slot: int, fields: Fields, *, settle: bool = False) -> None:
+        if slot >= len(self.present):
+            self._alloc(max(slot + 1, 2 * len(self.present)))
         row, speed = fields_row(self.lib, fields)
         self.target[slot] = row
         self.speed[slot] = speed
@@ -59,11 +75,13 @@ class RoomAnimator:
         self.present[slot] = True
 
     def remove(self, slot: int) -> None:
-        self.present[slot] = False
+        if slot < len(self.present):
+            self.present[slot] = False
 
     def follow(self, view: RoomView, changed: set[int] | None = None) -> None:
         """Take the targets of ``changed`` slots (all when None) from ``view``."""
-        for s in range(MAX_SLOTS) if changed is None else changed:
+        slots = set(range(len(self.present))) | set(view.targets) if changed is None else changed
+        for s in slots:
             f = view.targets.get(s)
             if f is None:
                 self.remove(s)

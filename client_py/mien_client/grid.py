@@ -98,6 +98,12 @@ class GridRenderer:
     pixel cells on ``ctx``. ``texture_width`` is the width images are kept at (default:
     about the cell size; the mesh's full texture width gives FaceRenderer's detail)."""
 
+    inst: list[moderngl.Buffer]
+    uv_tex: moderngl.Texture
+    eye_vao: moderngl.VertexArray
+    plain_vao: moderngl.VertexArray
+    full_vao: moderngl.VertexArray
+
     def __init__(
         self,
         ctx: moderngl.Context,
@@ -130,11 +136,8 @@ class GridRenderer:
         self.rest_ibo = ctx.buffer(m.triangles[~eye].astype("i4").tobytes())
         # Instance data three times: all cells (pupil layer), then the plain and the full
         # face-layer groups, each from its instance 0 (GL 3.3 has no base instance).
-        self.inst = [ctx.buffer(reserve=128 * INSTANCE_FLOATS * 4, dynamic=True) for _ in "abc"]
-        self.uv_tex = self._float_texture(128)
-        self.eye_vao = self._vao(self.prog, self.inst[0], self.eye_ibo)
-        self.plain_vao = self._vao(self.plain, self.inst[1], self.rest_ibo)
-        self.full_vao = self._vao(self.prog, self.inst[2], self.rest_ibo)
+        self._instances = 0
+        self._grow_instances(128)
         for prog in (self.prog, self.plain):
             for i, name in enumerate(("u_face", "u_closed", "u_pupil", "u_eyeball", "u_wrinkles")):
                 _set(prog, name, i)
@@ -151,6 +154,22 @@ class GridRenderer:
         self._grow(capacity)
         self._fbo: tuple[tuple[int, int], moderngl.Framebuffer, list[moderngl.Renderbuffer]] | None
         self._fbo = None
+
+    def _grow_instances(self, n: int) -> None:
+        """Per-frame buffers for ``n`` cells: instance data and the animated-UV texture."""
+        if self._instances:
+            for vao in (self.eye_vao, self.plain_vao, self.full_vao):
+                vao.release()
+            for buf in self.inst:
+                buf.release()
+            self.uv_tex.release()
+        ctx = self.ctx
+        self._instances = n
+        self.inst = [ctx.buffer(reserve=n * INSTANCE_FLOATS * 4, dynamic=True) for _ in "abc"]
+        self.uv_tex = self._float_texture(n)
+        self.eye_vao = self._vao(self.prog, self.inst[0], self.eye_ibo)
+        self.plain_vao = self._vao(self.plain, self.inst[1], self.rest_ibo)
+        self.full_vao = self._vao(self.prog, self.inst[2], self.rest_ibo)
 
     def _program(self, defines: str) -> moderngl.Program:
         try:
@@ -276,8 +295,8 @@ class GridRenderer:
         cols, rows = shape or grid_shape(len(cells))
         size = (cols * self.cell, rows * self.cell)
         n = len(cells)
-        if n > 128:
-            raise RenderError(f"{n} cells: at most 128 avatars per frame")
+        if n > self._instances:
+            self._grow_instances(n)
         fbo = self._framebuffer(size)
         fbo.use()
         ctx.viewport = (0, 0, *size)

@@ -1,0 +1,1 @@
+"""Runnable examples of the bot SDK (``python -m mien_client.examples.wave_bot``)."""
