@@ -5,17 +5,20 @@
 //   {type: "pong", nonce}, {type: "room_frame", epoch, seq, updates, joins, leaves},
 //   {type: "snapshot", epoch, seq, members, entries}.
 // Every message has exactly one valid encoding; decode rejects every other byte string
-// with a RemoteProtocolError (its .code is the close code to use).
+// with a RemoteProtocolError (its .code is the close code to use). `version` is the one
+// the connection's Hello fixed (default PROTOCOL_VERSION): v2 widens slots and counts.
 import { LocalProtocolError, RemoteProtocolError } from "./errors.js";
 import { SEQ_MODULUS } from "./sequence.js";
 import {
-  checkSlot, checkU32, encodeFields, MAX_SLOTS, readEntries, readFields, readJoins,
-  Reader, writeEntries, writeJoin, Writer,
+  checkSlot, checkU32, encodeFields, maxSlots, readEntries, readFields, readJoins,
+  Reader, writeCount, writeEntries, writeJoin, Writer,
 } from "./wire.js";
 
 export { decodeControl, encodeControl } from "./control.js";
 
-export const PROTOCOL_VERSION = 1;
+export const PROTOCOL_VERSION = 2;
+/** Versions this client can speak (the Hello picks one for the connection). */
+export const SUPPORTED_VERSIONS = [1, 2];
 
 export const Kind = Object.freeze({
   SNAPSHOT: 0x01,
@@ -37,22 +40,24 @@ function checkSeq(epoch, seq) {
   }
 }
 
-function writeJoins(w, joins, what) {
+function writeJoins(w, joins, what, version) {
   const ordered = [...joins].sort((a, b) => a.slot - b.slot);
-  w.u8(ordered.length);
+  writeCount(w, ordered.length, version);
   for (let i = 1; i < ordered.length; i++) {
     if (ordered[i - 1].slot === ordered[i].slot) {
       throw new LocalProtocolError(`slot ${ordered[i].slot} appears twice in ${what}`);
     }
   }
-  for (const j of ordered) writeJoin(w, j);
+  for (const j of ordered) writeJoin(w, j, version);
 }
 
 /** One RoomFrame's bytes (what the server writes to every member once per tick). */
-export function encodeRoomFrame(epoch, seq, updates, joins = [], leaves = []) {
+export function encodeRoomFrame(epoch, seq, updates, joins = [], leaves = [],
+  version = PROTOCOL_VERSION) {
   checkSeq(epoch, seq);
   const n = updates.length;
-  if (n > MAX_SLOTS) throw new LocalProtocolError(`${n} updates in one frame (at most ${MAX_SLOTS})`);
+  const limit = maxSlots(version);
+  if (n > limit) throw new LocalProtocolError(`${n} updates in one frame (at most ${limit})`);
   const presence = joins.length > 0 || leaves.length > 0;
   const first = Kind.ROOM_FRAME | (presence ? FRAME_PRESENCE : 0);
   const w = new Writer();
@@ -60,21 +65,21 @@ export function encodeRoomFrame(epoch, seq, updates, joins = [], leaves = []) {
     w.u8(first | n);
   } else {
     w.u8(first | COUNT_ESCAPE);
-    w.u8(n - COUNT_ESCAPE);
+    writeCount(w, n - COUNT_ESCAPE, version);
   }
   w.varint(epoch);
   w.u16(seq);
   if (presence) {
     const left = [...leaves].sort((a, b) => a - b);
-    w.u8(left.length);
+    writeCount(w, left.length, version);
     let prev = -1;
     for (const s of left) {
-      checkSlot(s);
+      checkSlot(s, version);
       if (s === prev) throw new LocalProtocolError(`slot ${s} leaves twice in one frame`);
-      w.u8(s);
+      writeCount(w, s, version);
       prev = s;
     }
-    writeJoins(w, joins, "joins");
+    writeJoins(w, joins, "joins", version);
     const rejoined = new Set(joins.map((j) => j.slot));
     for (const e of updates) {
       if (left.includes(e.slot) && !rejoined.has(e.slot)) {
@@ -82,22 +87,24 @@ export function encodeRoomFrame(epoch, seq, updates, joins = [], leaves = []) {
       }
     }
   }
-  writeEntries(w, updates);
+  writeEntries(w, updates, version);
   return w.result();
 }
 
 /** The wire bytes of a binary message (values quantised; see quant.quantiseFields). */
-export function encode(msg) {
+export function encode(msg, version = PROTOCOL_VERSION) {
   const w = new Writer();
   switch (msg.type) {
     case "room_frame":
       return encodeRoomFrame(msg.epoch, msg.seq, msg.updates ?? [], msg.joins ?? [],
-        msg.leaves ?? []);
+        msg.leaves ?? [], version);
     case "state_update": {
-      checkSlot(msg.slot);
+      checkSlot(msg.slot, version);
       const [mask, payload] = encodeFields(msg.fields);
       if (mask === 0) throw new LocalProtocolError("StateUpdate has no fields");
-      w.raw([Kind.STATE_UPDATE, msg.slot, mask]);
+      w.u8(Kind.STATE_UPDATE);
+      writeCount(w, msg.slot, version);
+      w.u8(mask);
       w.raw(payload);
       return w.result();
     }
@@ -108,15 +115,15 @@ export function encode(msg) {
       w.u8(Kind.SNAPSHOT);
       w.varint(msg.epoch);
       w.u16(msg.seq);
-      writeJoins(w, members, "members");
+      writeJoins(w, members, "members", version);
       const slots = new Set(members.map((j) => j.slot));
       for (const e of entries) {
         if (!slots.has(e.slot)) {
           throw new LocalProtocolError(`snapshot entry for slot ${e.slot}, not a member`);
         }
       }
-      w.u8(entries.length);
-      writeEntries(w, entries);
+      writeCount(w, entries.length, version);
+      writeEntries(w, entries, version);
       return w.result();
     }
     case "snapshot_request":
@@ -133,18 +140,15 @@ export function encode(msg) {
 }
 
 /** The message in one whole websocket binary message (Uint8Array or ArrayBuffer). */
-export function decode(data) {
-  const r = new Reader(data);
+export function decode(data, version = PROTOCOL_VERSION) {
+  const r = new Reader(data, version);
   const first = r.u8("message kind");
   let msg;
   if (first & Kind.ROOM_FRAME) {
     msg = decodeRoomFrame(r, first);
   } else if (first === Kind.STATE_UPDATE) {
-    const b = r.u8("slot");
-    if (b >= MAX_SLOTS) {
-      throw new RemoteProtocolError(`slot ${b} beyond the limit of ${MAX_SLOTS - 1}`);
-    }
-    msg = { type: "state_update", slot: b, fields: readFields(r, r.u8("field mask")) };
+    const slot = r.slot("slot");
+    msg = { type: "state_update", slot, fields: readFields(r, r.u8("field mask")) };
   } else if (first === Kind.SNAPSHOT) {
     msg = decodeSnapshot(r);
   } else if (first === Kind.SNAPSHOT_REQUEST) {
@@ -163,9 +167,9 @@ export function decode(data) {
 function decodeRoomFrame(r, first) {
   let n = first & FRAME_COUNT;
   if (n === COUNT_ESCAPE) {
-    n += r.u8("update count");
-    if (n > MAX_SLOTS) {
-      throw new RemoteProtocolError(`update count ${n} beyond the limit of ${MAX_SLOTS}`);
+    n += r.count("update count", 2 ** 32);
+    if (n > r.maxSlots) {
+      throw new RemoteProtocolError(`update count ${n} beyond the limit of ${r.maxSlots}`);
     }
   }
   const epoch = r.varint("epoch");
@@ -173,7 +177,7 @@ function decodeRoomFrame(r, first) {
   let joins = [];
   let leaves = [];
   if (first & FRAME_PRESENCE) {
-    const count = r.count("leave count", MAX_SLOTS);
+    const count = r.count("leave count", r.maxSlots);
     let prev = -1;
     for (let i = 0; i < count; i++) {
       prev = r.slot("leave slot", prev);

@@ -6,9 +6,12 @@
 //    driven: [slot], expression_library}
 //   {type: "error", code, reason}
 import { CloseCode, LocalProtocolError, RemoteProtocolError } from "./errors.js";
-import { MAX_AVATAR_ID_LENGTH, MAX_SLOTS } from "./wire.js";
+import { MAX_AVATAR_ID_LENGTH, MAX_SLOTS, MAX_SLOTS_V2 } from "./wire.js";
 
 export const MAX_CONTROL_SIZE = 65536;
+/** v2: the most a server's Roster may take (a room of 4096 avatars); every other control
+ * message stays within MAX_CONTROL_SIZE. */
+export const MAX_ROSTER_SIZE = 1 << 20;
 export const MAX_STRING_LENGTH = 4096;
 
 class Obj {
@@ -68,9 +71,9 @@ function hello(o) {
 
 function roster(o) {
   const seen = new Set();
-  const members = o.array("members", MAX_SLOTS).map((item, i) => {
+  const members = o.array("members", MAX_SLOTS_V2).map((item, i) => {
     const m = new Obj(item, `roster.members[${i}]`);
-    const slot = m.integer("slot", 0, MAX_SLOTS - 1);
+    const slot = m.integer("slot", 0, MAX_SLOTS_V2 - 1);
     if (seen.has(slot)) throw new RemoteProtocolError(`roster.members[${i}]: slot ${slot} listed twice`);
     seen.add(slot);
     const assets = m.get("assets");
@@ -81,7 +84,7 @@ function roster(o) {
     }
     return { slot, avatar_id: m.avatarId("avatar_id"), assets: { ...assets } };
   });
-  const driven = o.array("driven", MAX_SLOTS).map((s) => {
+  const driven = o.array("driven", MAX_SLOTS_V2).map((s) => {
     if (!Number.isInteger(s) || !seen.has(s)) {
       throw new RemoteProtocolError(`roster: driven slot ${JSON.stringify(s)} is not a member's slot`);
     }
@@ -97,13 +100,13 @@ function roster(o) {
   };
 }
 
-/** The control message in one websocket text frame. */
-export function decodeControl(text) {
+/** The control message in one websocket text frame (at most `maxSize` bytes; anything
+ * but a Roster at most MAX_CONTROL_SIZE). */
+export function decodeControl(text, maxSize = MAX_ROSTER_SIZE) {
   const size = new TextEncoder().encode(text).length;
-  if (size > MAX_CONTROL_SIZE) {
-    throw new RemoteProtocolError(
-      `control message of ${size} bytes exceeds ${MAX_CONTROL_SIZE}`, CloseCode.MESSAGE_TOO_BIG);
-  }
+  const tooBig = (limit) => new RemoteProtocolError(
+    `control message of ${size} bytes exceeds ${limit}`, CloseCode.MESSAGE_TOO_BIG);
+  if (size > maxSize) throw tooBig(maxSize);
   let obj;
   try {
     obj = JSON.parse(text);
@@ -114,6 +117,7 @@ export function decodeControl(text) {
     throw new RemoteProtocolError("control message is not a JSON object");
   }
   const kind = obj.type;
+  if (kind !== "roster" && size > MAX_CONTROL_SIZE) throw tooBig(MAX_CONTROL_SIZE);
   if (kind === "hello") return hello(new Obj(obj, "hello"));
   if (kind === "roster") return roster(new Obj(obj, "roster"));
   if (kind === "error") {

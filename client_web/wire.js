@@ -6,13 +6,21 @@
 // Fields are plain objects whose keys are all optional (absent = not present):
 // {expressions: [[id, weight]], eyes: [l, r], gaze: [x, y], gaze_speed, head: [y, p, r],
 // wrinkle} — the same shape as protocol/vectors.
+//
+// Version 1 writes slots and counts as u8 (slots 0..127); version 2 writes them as varints
+// and extends an entry's slot byte with an escape (SPEC.md 2, 4.2), which leaves every v1
+// message with slots below 127 and counts below 128 byte for byte the same.
 import { LocalProtocolError, RemoteProtocolError } from "./errors.js";
 import {
   angleCode, EYELID_SCALE, eyelidCode, expressionCodes, GAZE_SCALE, gazeCode,
   SPEED_SCALE, speedCode, WEIGHT_SCALE, wrinkleCode,
 } from "./quant.js";
 
-export const MAX_SLOTS = 128;
+export const MAX_SLOTS = 128; // v1
+export const MAX_SLOTS_V2 = 4096;
+export const maxSlots = (version) => (version < 2 ? MAX_SLOTS : MAX_SLOTS_V2);
+/** v2, in an entry's slot byte: slot 127 or above; a varint (slot - 127) follows. */
+export const SLOT_ESCAPE = 0x7f;
 export const MAX_AVATAR_ID_LENGTH = 64;
 export const EXPR_FORM = 0x03;
 export const EXPR_COUNTED = 0x03;
@@ -29,9 +37,11 @@ const toI8 = (b) => (b > 127 ? b - 256 : b);
 const hex2 = (n) => n.toString(16).padStart(2, "0");
 
 export class Reader {
-  constructor(data) {
+  constructor(data, version = 2) {
     this.data = data instanceof Uint8Array ? data : new Uint8Array(data);
     this.pos = 0;
+    this.wide = version >= 2; // v2: varint slots and counts
+    this.maxSlots = maxSlots(version);
   }
 
   u8(what) {
@@ -78,22 +88,36 @@ export class Reader {
     throw new RemoteProtocolError(`varint for ${what} exceeds 32 bits`);
   }
 
+  /** A count: u8 in v1, varint in v2; at most `limit`. */
   count(what, limit) {
-    const n = this.u8(what);
+    const n = this.wide ? this.varint(what) : this.u8(what);
     if (n > limit) throw new RemoteProtocolError(`${what} ${n} beyond the limit of ${limit}`);
     return n;
   }
 
-  /** A u8 slot below MAX_SLOTS and above `after` (lists ascend). */
-  slot(what, after) {
-    const s = this.u8(what);
-    if (s >= MAX_SLOTS) {
-      throw new RemoteProtocolError(`${what} ${s} beyond the limit of ${MAX_SLOTS - 1}`);
+  /** A slot (u8 in v1, varint in v2) below the version's limit and above `after`. */
+  slot(what, after = -1) {
+    const s = this.wide ? this.varint(what) : this.u8(what);
+    if (s >= this.maxSlots) {
+      throw new RemoteProtocolError(`${what} ${s} beyond the limit of ${this.maxSlots - 1}`);
     }
     if (s <= after) {
       throw new RemoteProtocolError(`${what}s not ascending: slot ${s} after slot ${after}`);
     }
     return s;
+  }
+
+  /** An entry's [slot, repeat flag] (SPEC.md 4.2). */
+  entrySlot() {
+    const b = this.u8("entry slot");
+    let s = b & ~REPEAT_MASK;
+    if (s === SLOT_ESCAPE && this.wide) {
+      s += this.varint("entry slot");
+      if (s >= this.maxSlots) {
+        throw new RemoteProtocolError(`entry slot ${s} beyond the limit of ${this.maxSlots - 1}`);
+      }
+    }
+    return [s, Boolean(b & REPEAT_MASK)];
   }
 
   end() {
@@ -140,9 +164,26 @@ export function checkU32(value, what) {
   }
 }
 
-export function checkSlot(slot) {
-  if (!Number.isInteger(slot) || slot < 0 || slot >= MAX_SLOTS) {
-    throw new LocalProtocolError(`slot ${slot} is not in 0..${MAX_SLOTS - 1}`);
+export function checkSlot(slot, version = 2) {
+  const limit = maxSlots(version);
+  if (!Number.isInteger(slot) || slot < 0 || slot >= limit) {
+    throw new LocalProtocolError(`slot ${slot} is not in 0..${limit - 1}`);
+  }
+}
+
+/** A count or slot number: u8 in v1, varint in v2. */
+export function writeCount(w, n, version) {
+  if (version >= 2) w.varint(n);
+  else w.u8(n);
+}
+
+function writeEntrySlot(w, slot, repeat, version) {
+  const flag = repeat ? REPEAT_MASK : 0;
+  if (slot < SLOT_ESCAPE || version < 2) {
+    w.u8(slot | flag);
+  } else {
+    w.u8(SLOT_ESCAPE | flag);
+    w.varint(slot - SLOT_ESCAPE);
   }
 }
 
@@ -157,20 +198,20 @@ function asciiBytes(text) {
   return out;
 }
 
-export function writeJoin(w, join) {
-  checkSlot(join.slot);
+export function writeJoin(w, join, version = 2) {
+  checkSlot(join.slot, version);
   const raw = typeof join.avatar_id === "string" ? asciiBytes(join.avatar_id) : [];
   if (!validAvatarId(raw)) {
     throw new LocalProtocolError(
       `avatar id ${JSON.stringify(join.avatar_id)} is not 1..${MAX_AVATAR_ID_LENGTH} printable ASCII`);
   }
-  w.u8(join.slot);
+  writeCount(w, join.slot, version);
   w.u8(raw.length);
   w.raw(raw);
 }
 
 export function readJoins(r, what) {
-  const n = r.count(`${what} count`, MAX_SLOTS);
+  const n = r.count(`${what} count`, r.maxSlots);
   const joins = [];
   let prev = -1;
   for (let i = 0; i < n; i++) {
@@ -284,23 +325,19 @@ export function readFields(r, mask) {
 
 /** Entries by ascending slot; an entry whose mask equals the previous one's sets
  * REPEAT_MASK in its slot byte instead of repeating the mask. */
-export function writeEntries(w, entries) {
+export function writeEntries(w, entries, version = 2) {
   const sorted = [...entries].sort((a, b) => a.slot - b.slot);
   let prevSlot = -1;
   let prevMask = -1;
   for (const e of sorted) {
-    checkSlot(e.slot);
+    checkSlot(e.slot, version);
     if (e.slot === prevSlot) {
       throw new LocalProtocolError(`slot ${e.slot} has two entries in one message`);
     }
     const [mask, payload] = encodeFields(e.fields);
     if (mask === 0) throw new LocalProtocolError(`entry for slot ${e.slot} has no fields`);
-    if (mask === prevMask) {
-      w.u8(e.slot | REPEAT_MASK);
-    } else {
-      w.u8(e.slot);
-      w.u8(mask);
-    }
+    writeEntrySlot(w, e.slot, mask === prevMask, version);
+    if (mask !== prevMask) w.u8(mask);
     w.raw(payload);
     prevSlot = e.slot;
     prevMask = mask;
@@ -312,13 +349,12 @@ export function readEntries(r, n) {
   let prevSlot = -1;
   let prevMask = -1;
   for (let i = 0; i < n; i++) {
-    const b = r.u8("entry slot");
-    const slot = b & ~REPEAT_MASK;
+    const [slot, repeat] = r.entrySlot();
     if (slot <= prevSlot) {
       throw new RemoteProtocolError(`entry slots not ascending: slot ${slot} after ${prevSlot}`);
     }
     let mask;
-    if (b & REPEAT_MASK) {
+    if (repeat) {
       if (prevMask < 0) throw new RemoteProtocolError("repeat-mask flag on the first entry");
       mask = prevMask;
     } else {

@@ -2,52 +2,68 @@
 // valid vector both ways, byte for byte; every strict prefix fails as truncated; any
 // trailing byte fails; every invalid vector fails with its close code and error text.
 import assert from "node:assert/strict";
+import { existsSync } from "node:fs";
+import { join } from "node:path";
 import { test } from "node:test";
 
 import { decode, decodeControl, encode, encodeControl } from "../codec.js";
 import { CloseCode, LocalProtocolError, RemoteProtocolError } from "../errors.js";
 import { quantiseFields } from "../quant.js";
-import { bytesToHex, hexToBytes, loadJSON } from "./vectors.mjs";
+import { bytesToHex, hexToBytes, loadJSON, ROOT } from "./vectors.mjs";
 
-const valid = loadJSON("protocol", "vectors", "codec_valid.json");
-const invalid = loadJSON("protocol", "vectors", "codec_invalid.json");
+// Version 1 vectors, and version 2's where the protocol has them (each file says which).
+const FILES = [["codec_valid.json", "codec_invalid.json"]];
+if (existsSync(join(ROOT, "protocol", "vectors", "codec_v2_valid.json"))) {
+  FILES.push(["codec_v2_valid.json", "codec_v2_invalid.json"]);
+}
+const sets = FILES.map(([v, i]) => [loadJSON("protocol", "vectors", v), loadJSON("protocol", "vectors", i)]);
+const [valid] = sets[0];
 
-test("the vector files are version 1 and not empty", () => {
-  assert.equal(valid.version, 1);
-  assert.ok(valid.vectors.length >= 10);
-  assert.ok(invalid.vectors.length >= 10);
+test("the vector files are not empty and say their version", () => {
+  for (const [v, i] of sets) {
+    assert.ok([1, 2].includes(v.version), `version ${v.version}`);
+    assert.equal(i.version, v.version);
+    assert.ok(v.vectors.length >= 5 && i.vectors.length >= 5);
+  }
 });
 
-for (const v of valid.vectors) {
-  test(`valid ${v.name}: decode`, () => {
-    assert.deepStrictEqual(decode(hexToBytes(v.hex)), v.message);
-  });
-  test(`valid ${v.name}: encode`, () => {
-    assert.equal(bytesToHex(encode(v.message)), v.hex);
-  });
-  test(`valid ${v.name}: prefixes and trailing bytes fail`, () => {
-    const bytes = hexToBytes(v.hex);
-    for (let n = 0; n < bytes.length; n++) {
-      assert.throws(() => decode(bytes.subarray(0, n)),
-        (e) => e instanceof RemoteProtocolError && /truncated/.test(e.message),
-        `prefix of ${n} bytes`);
-    }
-    for (const extra of [0x00, 0x7f, 0xff]) {
-      const longer = Uint8Array.of(...bytes, extra);
-      assert.throws(() => decode(longer), RemoteProtocolError, `trailing 0x${extra.toString(16)}`);
-    }
-  });
+for (const [validSet, invalidSet] of sets) {
+  const version = validSet.version;
+  for (const v of validSet.vectors) {
+    test(`v${version} valid ${v.name}: decode`, () => {
+      assert.deepStrictEqual(decode(hexToBytes(v.hex), version), v.message);
+    });
+    test(`v${version} valid ${v.name}: encode`, () => {
+      assert.equal(bytesToHex(encode(v.message, version)), v.hex);
+    });
+    test(`v${version} valid ${v.name}: prefixes and trailing bytes fail`, () => {
+      const bytes = hexToBytes(v.hex);
+      for (let n = 0; n < bytes.length; n++) {
+        assert.throws(() => decode(bytes.subarray(0, n), version),
+          (e) => e instanceof RemoteProtocolError && /truncated/.test(e.message),
+          `prefix of ${n} bytes`);
+      }
+      for (const extra of [0x00, 0x7f, 0xff]) {
+        const longer = Uint8Array.of(...bytes, extra);
+        assert.throws(() => decode(longer, version), RemoteProtocolError,
+          `trailing 0x${extra.toString(16)}`);
+      }
+    });
+  }
+  for (const v of invalidSet.vectors) {
+    test(`v${version} invalid ${v.name}`, () => invalidCase(v, version));
+  }
 }
 
-for (const v of invalid.vectors) {
-  test(`invalid ${v.name}`, () => {
-    assert.throws(() => decode(hexToBytes(v.hex)), (e) => {
+function invalidCase(v, version) {
+  {
+    assert.throws(() => decode(hexToBytes(v.hex), version), (e) => {
       assert.ok(e instanceof RemoteProtocolError, `${e}`);
       assert.equal(e.code, v.code);
       assert.ok(e.message.includes(v.error), `${JSON.stringify(e.message)} lacks ${v.error}`);
       return true;
     });
-  });
+  }
 }
 
 test("decode accepts an ArrayBuffer as a websocket delivers it", () => {
@@ -58,13 +74,13 @@ test("decode accepts an ArrayBuffer as a websocket delivers it", () => {
 
 test("encode quantises and clamps like the Python codec", () => {
   const msg = { type: "state_update", slot: 2, fields: { gaze: [2, -0.3], head: [300, -0.4, 0.5] } };
-  const back = decode(encode(msg));
+  const back = decode(encode(msg, 1), 1);
   assert.deepStrictEqual(back.fields, quantiseFields(msg.fields));
   assert.deepStrictEqual(back.fields.head, [127, -0, 1].map((x) => x + 0));
 });
 
 test("encoding a bad message is the local side's fault", () => {
-  assert.throws(() => encode({ type: "state_update", slot: 200, fields: { gaze: [0, 0] } }),
+  assert.throws(() => encode({ type: "state_update", slot: 200, fields: { gaze: [0, 0] } }, 1),
     (e) => e instanceof LocalProtocolError && e.code === CloseCode.INTERNAL_ERROR);
   assert.throws(() => encode({ type: "state_update", slot: 1, fields: {} }), LocalProtocolError);
   assert.throws(() => encode({ type: "state_update", slot: 1, fields: { wrinkle: NaN } }),
@@ -84,6 +100,8 @@ test("control messages round-trip and bad ones name the field", () => {
   assert.throws(() => decodeControl('{"type":"roster","version":1}'), /missing field 'room'|missing field 'members'/);
   assert.throws(() => decodeControl("[1]"), /not a JSON object/);
   assert.throws(() => decodeControl('{"type":"nope"}'), /unknown control message type "nope"/);
-  assert.throws(() => decodeControl("x".repeat(70000)),
+  assert.throws(() => decodeControl(`{"type":"error","x":"${"x".repeat(70000)}"}`),
+    (e) => e.code === CloseCode.MESSAGE_TOO_BIG, "only a roster may be that big");
+  assert.throws(() => decodeControl("x".repeat((1 << 20) + 1)),
     (e) => e.code === CloseCode.MESSAGE_TOO_BIG);
 });
