@@ -52,6 +52,9 @@ export class RoomView {
     this.readoutTimer = setInterval(() => this.readout(), 500);
     this.showPicker();
     this.conn.start();
+    api.room(link.room).then((r) => {
+      document.getElementById("room-name").textContent = r.name;
+    }, () => {});
   }
 
   async token() {
@@ -120,7 +123,8 @@ export class RoomView {
     this.meter.add(performance.now(), "total", size + wsOverhead(size));
     if (msg.type !== "roster") return;
     this.state.onRoster(msg);
-    document.getElementById("room-name").textContent = `room ${msg.room}`;
+    const title = document.getElementById("room-name");
+    if (!title.textContent) title.textContent = `room ${msg.room}`;
     for (const slot of this.state.members.keys()) this.seat(slot);
     this.resendIfFresh();
   }

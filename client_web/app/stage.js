@@ -7,7 +7,8 @@ import { loadBundle } from "../bundle.js";
 import { createContext, FaceRenderer, readPixels } from "../gl/renderer.js";
 
 const MAX_TILE = 320;
-const GAP = 8;
+const GAP = 10;
+const LABEL = 24; // CSS px under each tile for its name and bandwidth
 
 /** Wire Fields -> [target row, gaze speed]. */
 export function targetOf(lib, fields) {
@@ -107,26 +108,36 @@ export class Stage {
     t.targetAt = performance.now();
   }
 
+  /** Square tiles as large as the stage's width and the window's height allow. */
   layout() {
     const n = Math.max(1, this.order.length);
     const dpr = window.devicePixelRatio || 1;
     const width = Math.max(160, this.el.clientWidth);
-    this.cols = Math.min(n, Math.max(1, Math.ceil(Math.sqrt(n * 1.2))));
+    const top = this.el.getBoundingClientRect().top + window.scrollY;
+    const height = Math.max(240, window.innerHeight - top - 16);
+    let best = { cols: 1, css: 0 };
+    for (let cols = 1; cols <= n; cols++) {
+      const rows = Math.ceil(n / cols);
+      const css = Math.floor(Math.min(MAX_TILE, (width - GAP * (cols - 1)) / cols,
+        (height - (LABEL + GAP) * rows) / rows));
+      if (css >= best.css) best = { cols, css }; // a tie: the wider grid
+    }
+    this.cols = best.cols;
     const rows = Math.ceil(n / this.cols);
-    const css = Math.floor(Math.min(MAX_TILE, (width - GAP * (this.cols - 1)) / this.cols));
-    this.tileSize = Math.max(16, Math.floor(css * dpr));
-    const step = this.tileSize + Math.round(GAP * dpr);
-    this.canvas.width = this.cols * step - Math.round(GAP * dpr);
-    this.canvas.height = rows * step - Math.round(GAP * dpr);
+    this.tileSize = Math.max(16, Math.floor(Math.max(64, best.css) * dpr));
+    const stepX = this.tileSize + Math.round(GAP * dpr);
+    const stepY = this.tileSize + Math.round((GAP + LABEL) * dpr);
+    this.canvas.width = this.cols * stepX - Math.round(GAP * dpr);
+    this.canvas.height = rows * stepY - Math.round(GAP * dpr);
     this.canvas.style.width = `${this.canvas.width / dpr}px`;
     this.canvas.style.height = `${this.canvas.height / dpr}px`;
     this.order.forEach((slot, i) => {
       const t = this.tiles.get(slot);
-      const x = (i % this.cols) * step;
-      const y = Math.floor(i / this.cols) * step;
+      const x = (i % this.cols) * stepX;
+      const y = Math.floor(i / this.cols) * stepY;
       t.rect = { x, y, size: this.tileSize };
       Object.assign(t.labelEl.style, {
-        left: `${x / dpr}px`, top: `${(y + this.tileSize) / dpr - 24}px`, width: `${this.tileSize / dpr}px`,
+        left: `${x / dpr}px`, top: `${(y + this.tileSize) / dpr}px`, width: `${this.tileSize / dpr}px`,
       });
     });
   }

@@ -228,3 +228,59 @@ def wait_members(page: Any, n: int, timeout_s: float = 20.0) -> list[dict[str, A
 
 def errors_in(page: Any) -> list[str]:
     return [e for e in page.mien_logs if e.startswith(("error", "pageerror"))]
+
+
+class Bot:
+    """A scripted member driving one avatar over a real websocket (``mien_protocol``),
+    draining what the server sends on a thread so it never counts as a slow consumer."""
+
+    def __init__(self, base: str, room: dict[str, Any], avatar: dict[str, Any]) -> None:
+        import threading
+
+        from websockets.sync.client import connect
+
+        from mien_protocol.codec import PROTOCOL_VERSION, decode_control, encode_control
+        from mien_protocol.messages import Claim, Hello, Roster
+
+        r = httpx.post(
+            f"{base}/api/rooms/{room['id']}/tokens",
+            json={
+                "invite": room["invite_token"],
+                "avatars": [{"id": avatar["id"], "owner_token": avatar["owner_token"]}],
+            },
+            timeout=10,
+        )
+        token = r.raise_for_status().json()["token"]
+        # Entered by hand: the connection outlives this constructor (closed in close()).
+        self._cm = connect(base.replace("http", "ws", 1) + f"/ws?token={token}")
+        self.ws = self._cm.__enter__()
+        claim = Claim(avatar["id"], avatar["owner_token"])
+        self.ws.send(encode_control(Hello(PROTOCOL_VERSION, token, (claim,))))
+        self.slot = -1
+        while self.slot < 0:
+            msg = self.ws.recv(timeout=10)
+            if isinstance(msg, str):
+                roster = decode_control(msg)
+                if isinstance(roster, Roster) and roster.driven:
+                    self.slot = roster.driven[0]
+        self._reader = threading.Thread(target=self._drain, daemon=True)
+        self._reader.start()
+
+    def _drain(self) -> None:
+        try:
+            for _ in self.ws:
+                pass
+        except Exception:
+            pass
+
+    def set(self, **fields: Any) -> None:
+        """Send a StateUpdate: expressions={id: weight}, eyes, gaze, head, wrinkle."""
+        from mien_protocol.codec import encode
+        from mien_protocol.messages import Fields, StateUpdate
+
+        if "expressions" in fields:
+            fields["expressions"] = tuple(sorted(fields["expressions"].items()))
+        self.ws.send(encode(StateUpdate(self.slot, Fields(**fields))))
+
+    def close(self) -> None:
+        self._cm.__exit__(None, None, None)

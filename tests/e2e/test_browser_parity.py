@@ -30,6 +30,7 @@ from PIL import Image, ImageDraw
 
 from mien_face import animation
 from mien_face.bundle import Bundle, make_bundle
+from mien_face.demo import PORTRAITS, portrait_path
 from mien_face.images import load_image
 from mien_face.render.context import create_context
 from mien_face.render.renderer import FaceRenderer
@@ -41,9 +42,6 @@ SIZE = 256
 TOLERANCE = 2.0  # mean absolute error per channel, in 1/255 units
 CHANGED = 12  # a pixel "changes" when some channel moves by more than this (1/255 units)
 EFFECT_RATIO = 0.25  # browser-vs-Python error over the changed pixels / the change itself
-# scikit-image's astronaut.png (Eileen Collins, NASA); landmarks as in tests/face/portraits.py.
-ASTRONAUT_PUPILS = (203.0, 100.6, 246.0, 103.6)
-ASTRONAUT_NOSE = (224.0, 126.0)
 
 STATES: dict[str, dict[str, Any]] = {
     "neutral": {},
@@ -83,13 +81,10 @@ def _wrinkles(size: tuple[int, int]) -> Image.Image:
 
 @pytest.fixture(scope="module")
 def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    import skimage
-
     root = tmp_path_factory.mktemp("bundles")
-    photo = load_image(Path(skimage.__file__).parent / "data" / "astronaut.png")
-    make_bundle(photo, ASTRONAUT_PUPILS, nose=ASTRONAUT_NOSE, name="astronaut").write(
-        root / "astronaut"
-    )
+    _, _, pupils_px, nose_px = PORTRAITS["astronaut"]
+    photo = load_image(portrait_path("astronaut"))
+    make_bundle(photo, pupils_px, nose=nose_px, name="astronaut").write(root / "astronaut")
     im, pupils, nose = make_face(5)
     closed, _, _ = make_face(5, closed=True)
     make_bundle(

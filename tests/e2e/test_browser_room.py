@@ -31,6 +31,7 @@ from browser_helpers import (
 
 from mien_face import animation
 from mien_face.bundle import Bundle, make_bundle
+from mien_face.demo import PORTRAITS, portrait_path
 from mien_face.images import load_image
 from mien_face.render.context import create_context
 from mien_face.render.renderer import FaceRenderer
@@ -40,8 +41,6 @@ pytestmark = [pytest.mark.browser, pytest.mark.gl, pytest.mark.slow]
 
 TICK_HZ = 30.0
 TRIALS = 7
-ASTRONAUT_PUPILS = (203.0, 100.6, 246.0, 103.6)  # as in tests/face/portraits.py
-ASTRONAUT_NOSE = (224.0, 126.0)
 
 
 @pytest.fixture(scope="module")
@@ -52,11 +51,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
 
 @pytest.fixture(scope="module")
 def faces(server: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    import skimage
-
     root = tmp_path_factory.mktemp("bundles")
-    photo = load_image(Path(skimage.__file__).parent / "data" / "astronaut.png")
-    make_bundle(photo, ASTRONAUT_PUPILS, nose=ASTRONAUT_NOSE, name="astronaut").write(root / "a")
+    _, _, pupils_px, nose_px = PORTRAITS["astronaut"]
+    photo = load_image(portrait_path("astronaut"))
+    make_bundle(photo, pupils_px, nose=nose_px, name="astronaut").write(root / "a")
     im, pupils, nose = make_face(2)
     closed, _, _ = make_face(2, closed=True)
     make_bundle(im, pupils, nose=nose, eyes_closed=closed, name="synthetic-2").write(root / "b")
@@ -197,10 +195,13 @@ def test_own_controls_reach_the_other_page(
     assert {int(i): round(w, 2) for i, w in f["expressions"]} == {2: 0.6, 3: 0.4}
     # Eye contact with B: A's gaze turns toward B's tile on A's screen.
     a.select_option("#gaze-mode", str(slot_of(a, b_id)))
-    f = wait_fields(b, a_id, lambda f: abs(f["gaze"][0]) > 0.3)
+    f = wait_fields(b, a_id, lambda f: abs(f["gaze"][0]) + abs(f["gaze"][1]) > 0.3)
     a_tile = a.evaluate(f"mienTest.view().stage.cssRect({slot_of(a, a_id)})")
     b_tile = a.evaluate(f"mienTest.view().stage.cssRect({slot_of(a, b_id)})")
-    assert (f["gaze"][0] > 0) == (b_tile["x"] > a_tile["x"]), (f, a_tile, b_tile)
+    dx, dy = b_tile["x"] - a_tile["x"], b_tile["y"] - a_tile["y"]
+    gx, gy = f["gaze"]
+    assert (abs(gx) > 0.3) == (abs(dx) > 0) and (gx > 0) == (dx > 0), (f, a_tile, b_tile)
+    assert (abs(gy) > 0.3) == (abs(dy) > 0) and (gy > 0) == (dy < 0), (f, a_tile, b_tile)
     a.select_option("#gaze-mode", "ahead")
     wait_fields(b, a_id, lambda f: f["gaze"] == [0, 0])
     # Head pose: drag A's own face to the right and up.
