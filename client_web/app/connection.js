@@ -2,8 +2,10 @@
 // hands it on, and reconnects with exponential backoff (0.5 s doubling to 10 s, with
 // jitter) when the connection drops — each attempt asks for a fresh join token, so a
 // server restart or an expired token does not strand the page. A close that reconnecting
-// cannot cure (bad or expired link, full room) stops it and says why.
-import { decode, decodeControl, encode, encodeControl, PROTOCOL_VERSION } from "../codec.js";
+// cannot cure (bad or expired link, full room) stops it and says why. It speaks the newest
+// protocol version and steps down one when a server answers 4426 (version unsupported).
+import { decode, decodeControl, encode, encodeControl, PROTOCOL_VERSION, SUPPORTED_VERSIONS } from "../codec.js";
+import { CloseCode } from "../errors.js";
 import { ApiError } from "./api.js";
 import { closeMeaning, TEXT, tokenErrorText } from "./messages.js";
 
@@ -15,6 +17,7 @@ export class Connection {
   constructor({ wsUrl, getToken, claims, onControl, onBinary, onStatus, onOpen }) {
     Object.assign(this, { wsUrl, getToken, claims, onControl, onBinary, onStatus, onOpen });
     this.reconnecting = false;
+    this.version = PROTOCOL_VERSION;
     this.ws = null;
     this.attempt = 0;
     this.stopped = false;
@@ -51,7 +54,7 @@ export class Connection {
 
   send(msg) {
     if (!this.open) return false;
-    const bytes = encode(msg);
+    const bytes = encode(msg, this.version);
     this.ws.send(bytes);
     this.sentBytes += bytes.length;
     return true;
@@ -82,7 +85,7 @@ export class Connection {
     this.ws = ws;
     ws.onopen = () => {
       this.onOpen?.();
-      const hello = { type: "hello", version: PROTOCOL_VERSION, token, claims: this.claims() };
+      const hello = { type: "hello", version: this.version, token, claims: this.claims() };
       ws.send(encodeControl(hello));
     };
     ws.onmessage = (ev) => {
@@ -101,7 +104,7 @@ export class Connection {
       const bytes = new Uint8Array(ev.data);
       let msg;
       try {
-        msg = decode(bytes);
+        msg = decode(bytes, this.version);
       } catch (e) {
         console.error("undecodable message from the server:", e.message);
         ws.close(e.code ?? 4400, "protocol error");
@@ -116,6 +119,12 @@ export class Connection {
     ws.onclose = (ev) => {
       if (this.ws !== ws) return;
       this.ws = null;
+      const older = SUPPORTED_VERSIONS.filter((v) => v < this.version);
+      if (ev.code === CloseCode.VERSION_UNSUPPORTED && older.length) {
+        this.version = Math.max(...older);
+        this.connect();
+        return;
+      }
       const meaning = closeMeaning(ev.code, ev.reason);
       if (meaning.fatal) {
         this.stopped = true;
