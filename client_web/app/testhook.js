@@ -4,6 +4,7 @@
 import { state } from "../animation.js";
 import { loadBundle } from "../bundle.js";
 import { createContext, FaceRenderer, readPixels } from "../gl/renderer.js";
+import { createProgram } from "../gl/shader.js";
 
 function toBase64(bytes) {
   let s = "";
@@ -84,6 +85,16 @@ export function installTestHook(getFace, extra = {}) {
         };
         v.watchers.push(w);
       });
+    },
+    /** Compile shader sources as the renderer does; -> the error message, or "" if fine. */
+    async shaderError(vert, frag) {
+      await ensure(256);
+      try {
+        gl.deleteProgram(createProgram(gl, vert, frag));
+        return "";
+      } catch (e) {
+        return e.message;
+      }
     },
     /** Load a bundle from asset URLs; returns its handle. */
     async loadAvatar(assets, handle = "avatar") {

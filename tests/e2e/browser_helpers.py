@@ -216,12 +216,20 @@ def open_room_page(browser: Any, url: str, face: dict[str, Any] | None = None) -
 
 def wait_members(page: Any, n: int, timeout_s: float = 20.0) -> list[dict[str, Any]]:
     """Wait until the page shows ``n`` members, each with its face loaded and drawn."""
-    page.wait_for_function(
-        f"""(() => {{ try {{ const m = mienTest.members();
-            return m.length === {n} && m.every((x) => x.drawn); }}
-            catch {{ return false; }} }})()""",
-        timeout=timeout_s * 1000,
-    )
+    try:
+        page.wait_for_function(
+            f"""(() => {{ try {{ const m = mienTest.members();
+                return m.length === {n} && m.every((x) => x.drawn); }}
+                catch {{ return false; }} }})()""",
+            timeout=timeout_s * 1000,
+        )
+    except Exception as e:
+        state = page.evaluate(
+            """(() => { let m; try { m = mienTest.members(); } catch (e) { m = e.message; }
+            return { members: m, status: document.getElementById("status").textContent,
+                     message: document.getElementById("message").textContent }; })()"""
+        )
+        raise AssertionError(f"{n} members never drawn: {state}; log {page.mien_logs}") from e
     members: list[dict[str, Any]] = page.evaluate("mienTest.members()")
     return members
 

@@ -1,0 +1,102 @@
+"""Choosing a face in the page itself: a photo on which the person clicks the two pupils
+(fitted by the server, then drawn in the room), a demo face, watching without a face —
+and a shader that fails to compile is reported with its numbered source lines."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from browser_helpers import (
+    create_room,
+    errors_in,
+    launch_browser,
+    open_room_page,
+    playwright_or_skip,
+    room_link,
+    running_server,
+    wait_members,
+)
+
+from mien_face.demo import PORTRAITS, portrait_path
+from mien_face.render.renderer import shader_source
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    with running_server(tmp_path_factory.mktemp("server")) as srv:
+        yield srv
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    sync_playwright = playwright_or_skip()
+    with sync_playwright() as p:
+        br = launch_browser(p)
+        yield br
+        br.close()
+
+
+def test_photo_with_clicked_pupils_becomes_my_face(server: Any, browser: Any) -> None:
+    link = room_link(server.url, create_room(server.url, "photo"))
+    page = open_room_page(browser, link)
+    _, _, pupils, _ = PORTRAITS["astronaut"]
+    page.set_input_files("#photo-input", str(portrait_path("astronaut")))
+    canvas = page.locator("canvas.photo")
+    canvas.wait_for(state="visible")
+    box = canvas.bounding_box()
+    width = page.evaluate("document.querySelector('canvas.photo').width")
+    scale = box["width"] / width
+    assert not page.locator("#make-face").is_enabled(), "two pupils are needed first"
+    for x, y in ((pupils[0], pupils[1]), (pupils[2], pupils[3])):
+        canvas.click(position={"x": x * scale, "y": y * scale})
+    assert page.inner_text(".picker .hint") == "Both pupils marked."
+    page.fill("#face-name", "Eileen")
+    page.click("#make-face")
+    members = wait_members(page, 1, timeout_s=60)
+    assert members[0]["name"] == "Eileen"
+    assert page.evaluate("mienTest.ownSlot()") == members[0]["slot"]
+    saved = page.evaluate("JSON.parse(localStorage.getItem('mien.faces'))")
+    assert saved[0]["name"] == "Eileen" and saved[0]["owner_token"]
+    # The face is kept: a reload joins with it straight away.
+    page.reload()
+    page.wait_for_function("window.mienTest !== undefined")
+    assert wait_members(page, 1)[0]["name"] == "Eileen"
+    assert not errors_in(page), page.mien_logs
+    page.context.close()
+
+
+def test_demo_face_and_watching(server: Any, browser: Any) -> None:
+    link = room_link(server.url, create_room(server.url, "demo"))
+    watcher = open_room_page(browser, link)
+    watcher.click("#watch-only")
+    player = open_room_page(browser, link)
+    player.click("#use-demo")
+    members = wait_members(player, 1, timeout_s=60)
+    assert members[0]["name"].startswith("demo-")
+    seen = wait_members(watcher, 1, timeout_s=30)
+    assert seen[0]["avatarId"] == members[0]["avatarId"]
+    assert watcher.evaluate("mienTest.ownSlot()") is None
+    assert not errors_in(watcher) and not errors_in(player)
+    watcher.context.close()
+    player.context.close()
+
+
+def test_shader_errors_name_their_lines(server: Any, browser: Any) -> None:
+    page = open_room_page(browser, server.url + "/")
+    vert, frag = shader_source("face.vert"), shader_source("face.frag")
+    assert page.evaluate("([v, f]) => mienTest.shaderError(v, f)", [vert, frag]) == ""
+    broken = frag.replace("o_color = vec4(rgb, a);", "o_color = vec4(rgb, a) + oops;")
+    message = page.evaluate("([v, f]) => mienTest.shaderError(v, f)", [vert, broken])
+    assert message.startswith("face.frag failed to compile")
+    assert "oops" in message
+    bad_line = next(
+        line for line in message.splitlines() if line.startswith(">>") and "oops" in line
+    )
+    number = int(bad_line[2:].split(":")[0])
+    header_lines = 3  # "#version 300 es" and two precision lines
+    assert broken.splitlines()[number - 1 - header_lines].strip().endswith("+ oops;")
+    page.context.close()
