@@ -23,11 +23,23 @@ export class RoomView {
     this.controlsEl = Object.assign(document.createElement("div"), { id: "controls" });
     this.readoutEl = Object.assign(document.createElement("div"), { id: "readout" });
     this.pickerEl = Object.assign(document.createElement("div"), { id: "picker" });
-    side.append(this.controlsEl, this.readoutEl, this.pickerEl);
+    const share = document.createElement("div");
+    share.className = "share";
+    share.innerHTML = `<h2>Invite</h2><input id="invite-link" readonly aria-label="Invite link">
+      <button type="button" id="copy-invite">Copy link</button>
+      <label><input type="checkbox" id="no-masks"> draw without eye masks</label>`;
+    side.append(this.controlsEl, this.readoutEl, share, this.pickerEl);
     const section = Object.assign(document.createElement("section"), { className: "room" });
     section.append(stageWrap, side);
     root.replaceChildren(section);
     this.stage = new Stage(stageWrap, face);
+    const invite = share.querySelector("#invite-link");
+    invite.value = link.invite ? location.href : "(this link holds a personal join token)";
+    share.querySelector("#copy-invite").onclick = () => {
+      invite.select();
+      navigator.clipboard?.writeText(invite.value).catch(() => {});
+    };
+    share.querySelector("#no-masks").onchange = (e) => { this.stage.masking = !e.target.checked; };
     this.stage.onFrame = (ts, drawn) => this.frameDrawn(ts, drawn);
     this.sender = new Sender((msg) => this.conn.send(msg));
     this.controls = new Controls(this.controlsEl, face.lib, this.stage, {

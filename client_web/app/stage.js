@@ -40,6 +40,7 @@ export class Stage {
     this.last = null;
     this.frames = 0;
     this.onFrame = null; // (timestamp, drawn tiles) for the test hook
+    this.masking = true; // false: non-masking mode (no eye holes, no pupil layer)
     this.loop = this.loop.bind(this);
     this.raf = requestAnimationFrame(this.loop);
     new ResizeObserver(() => this.layout()).observe(container);
@@ -185,7 +186,8 @@ export class Stage {
       const uvs = gpu.bundle.uvset;
       const geo = evaluator.evaluate(t.current, uvs.uv, uvs.ipdUv);
       const { x, y, size } = t.rect;
-      this.renderer.draw(gpu, geo, [x, this.canvas.height - y - size, size, size], { clear: false });
+      const viewport = [x, this.canvas.height - y - size, size, size];
+      this.renderer.draw(gpu, geo, viewport, { clear: false, masking: this.masking });
       drawn.push(slot);
     }
     this.frames += 1;

@@ -100,3 +100,24 @@ def test_shader_errors_name_their_lines(server: Any, browser: Any) -> None:
     header_lines = 3  # "#version 300 es" and two precision lines
     assert broken.splitlines()[number - 1 - header_lines].strip().endswith("+ oops;")
     page.context.close()
+
+
+def test_start_a_room_and_share_its_link(server: Any, browser: Any) -> None:
+    page = open_room_page(browser, server.url + "/")
+    page.fill("#room-name-input", "Friday standup")
+    page.click("#create-room")
+    page.wait_for_function("document.getElementById('status').textContent === 'Connected.'")
+    assert page.inner_text("#room-name") == "Friday standup"
+    link = page.input_value("#invite-link")
+    assert "#room=" in link and "&invite=" in link
+    # The copied link lets another browser in, straight to the same room.
+    other = open_room_page(browser, link)
+    other.click("#use-demo")
+    wait_members(other, 1, timeout_s=60)
+    assert wait_members(page, 1, timeout_s=30)[0]["name"].startswith("demo-")
+    # Non-masking mode draws the same faces without the eye layers.
+    page.check("#no-masks")
+    assert page.evaluate("mienTest.view().stage.masking") is False
+    assert not errors_in(page) and not errors_in(other)
+    page.context.close()
+    other.context.close()
