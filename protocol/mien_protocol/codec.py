@@ -1,7 +1,9 @@
 """The sans-I/O codec: ``encode(msg) -> bytes`` and ``decode(bytes) -> msg`` for the binary
 messages of SPEC.md, ``encode_room_frame`` (the server's once-per-tick fast path), and the
 JSON control messages re-exported from ``control``. Every message has exactly one valid
-encoding; ``decode`` rejects every other byte string with a ``RemoteProtocolError``."""
+encoding; ``decode`` rejects every other byte string with a ``RemoteProtocolError``.
+``version`` (default: ``PROTOCOL_VERSION``) is the one the connection's Hello fixed: v2
+widens slots and counts (SPEC.md 1, 2)."""
 
 from __future__ import annotations
 
@@ -12,7 +14,6 @@ from itertools import pairwise
 from .control import decode_control, encode_control
 from .errors import LocalProtocolError, RemoteProtocolError
 from .messages import (
-    MAX_SLOTS,
     AvatarEntry,
     BinaryMessage,
     Join,
@@ -22,6 +23,7 @@ from .messages import (
     Snapshot,
     SnapshotRequest,
     StateUpdate,
+    max_slots,
 )
 from .sequence import SEQ_MODULUS
 from .wire import (
@@ -34,6 +36,7 @@ from .wire import (
     read_entries,
     read_fields,
     read_joins,
+    write_count,
     write_entries,
     write_join,
     write_varint,
@@ -41,6 +44,7 @@ from .wire import (
 
 __all__ = [
     "PROTOCOL_VERSION",
+    "SUPPORTED_VERSIONS",
     "Kind",
     "decode",
     "decode_control",
@@ -50,7 +54,9 @@ __all__ = [
     "room_frame_update_count",
 ]
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+#: Versions a server speaks; the Hello picks one for the connection (SPEC.md 1).
+SUPPORTED_VERSIONS = (1, 2)
 
 
 class Kind(IntEnum):
@@ -82,72 +88,91 @@ def encode_room_frame(
     updates: Sequence[AvatarEntry],
     joins: Sequence[Join] = (),
     leaves: Sequence[int] = (),
+    version: int = PROTOCOL_VERSION,
 ) -> bytes:
     """One RoomFrame's bytes, built once per tick and written to every member as is."""
     _check_seq(epoch, seq)
     n = len(updates)
-    if n > MAX_SLOTS:
-        raise LocalProtocolError(f"{n} updates in one frame (at most {MAX_SLOTS})")
-    first = Kind.ROOM_FRAME | (FRAME_PRESENCE if joins or leaves else 0)
+    limit = max_slots(version)
+    if n > limit:
+        raise LocalProtocolError(f"{n} updates in one frame (at most {limit})")
     out = bytearray()
-    if n < _COUNT_ESCAPE:
-        out.append(first | n)
-    else:
-        out.append(first | _COUNT_ESCAPE)
-        out.append(n - _COUNT_ESCAPE)
-    write_varint(out, epoch)
-    out += U16.pack(seq)
+    write_frame_head(out, epoch, seq, n, bool(joins or leaves), version)
     if joins or leaves:
         left = sorted(leaves)
-        out.append(len(left))
-        prev = -1
-        for s in left:
-            check_slot(s)
-            if s == prev:
-                raise LocalProtocolError(f"slot {s} leaves twice in one frame")
-            out.append(s)
-            prev = s
-        _write_joins(out, joins, "joins")
+        write_presence(out, joins, left, version)
         rejoined = {j.slot for j in joins}
         for e in updates:
             if e.slot in left and e.slot not in rejoined:
                 raise LocalProtocolError(f"update for slot {e.slot}, which leaves in this frame")
-    write_entries(out, list(updates))
+    write_entries(out, list(updates), version)
     return bytes(out)
 
 
-def _write_joins(out: bytearray, joins: Sequence[Join], what: str) -> None:
+def write_frame_head(
+    out: bytearray, epoch: int, seq: int, n: int, presence: bool, version: int
+) -> None:
+    """A RoomFrame's first byte(s), epoch and seq, for ``n`` updates (SPEC.md 5.2)."""
+    first = Kind.ROOM_FRAME | (FRAME_PRESENCE if presence else 0)
+    if n < _COUNT_ESCAPE:
+        out.append(first | n)
+    else:
+        out.append(first | _COUNT_ESCAPE)
+        write_count(out, n - _COUNT_ESCAPE, version)
+    write_varint(out, epoch)
+    out += U16.pack(seq)
+
+
+def write_presence(
+    out: bytearray, joins: Sequence[Join], leaves: Sequence[int], version: int
+) -> None:
+    """A RoomFrame's presence section: ``leaves`` (ascending slots), then ``joins``."""
+    write_count(out, len(leaves), version)
+    prev = -1
+    for s in leaves:
+        check_slot(s, version)
+        if s == prev:
+            raise LocalProtocolError(f"slot {s} leaves twice in one frame")
+        write_count(out, s, version)
+        prev = s
+    write_joins(out, joins, "joins", version)
+
+
+def write_joins(out: bytearray, joins: Sequence[Join], what: str, version: int) -> None:
     ordered = sorted(joins, key=lambda j: j.slot)
-    out.append(len(ordered))
+    write_count(out, len(ordered), version)
     for a, b in pairwise(ordered):
         if a.slot == b.slot:
             raise LocalProtocolError(f"slot {a.slot} appears twice in {what}")
     for j in ordered:
-        write_join(out, j)
+        write_join(out, j, version)
 
 
-def encode(msg: BinaryMessage) -> bytes:
+def encode(msg: BinaryMessage, version: int = PROTOCOL_VERSION) -> bytes:
     """The wire bytes of a binary message (values quantised; see ``quant.quantise``)."""
     if isinstance(msg, RoomFrame):
-        return encode_room_frame(msg.epoch, msg.seq, msg.updates, msg.joins, msg.leaves)
+        return encode_room_frame(msg.epoch, msg.seq, msg.updates, msg.joins, msg.leaves, version)
     if isinstance(msg, StateUpdate):
-        check_slot(msg.slot)
+        check_slot(msg.slot, version)
         mask, payload = encode_fields(msg.fields)
         if mask == 0:
             raise LocalProtocolError("StateUpdate has no fields")
-        return bytes((Kind.STATE_UPDATE, msg.slot, mask)) + payload
+        out = bytearray((Kind.STATE_UPDATE,))
+        write_count(out, msg.slot, version)
+        out.append(mask)
+        return bytes(out + payload)
     if isinstance(msg, Snapshot):
         _check_seq(msg.epoch, msg.seq)
         out = bytearray((Kind.SNAPSHOT,))
         write_varint(out, msg.epoch)
         out += U16.pack(msg.seq)
-        _write_joins(out, msg.members, "members")
+        write_joins(out, msg.members, "members", version)
         members = {j.slot for j in msg.members}
         for e in msg.entries:
             if e.slot not in members:
                 raise LocalProtocolError(f"snapshot entry for slot {e.slot}, not a member")
-        out.append(len(msg.entries))
-        write_entries(out, list(msg.entries))
+        write_count(out, len(msg.entries), version)
+        write_entries(out, list(msg.entries), version)
         return bytes(out)
     if isinstance(msg, SnapshotRequest):
         return bytes((Kind.SNAPSHOT_REQUEST,))
@@ -158,17 +183,15 @@ def encode(msg: BinaryMessage) -> bytes:
     raise LocalProtocolError(f"not a binary message: {type(msg).__name__}")
 
 
-def decode(data: bytes) -> BinaryMessage:
+def decode(data: bytes, version: int = PROTOCOL_VERSION) -> BinaryMessage:
     """The message in ``data`` (one whole websocket binary message)."""
-    r = Reader(bytes(data))
+    r = Reader(bytes(data), version)
     first = r.u8("message kind")
     msg: BinaryMessage
     if first & Kind.ROOM_FRAME:
         msg = _decode_room_frame(r, first)
     elif first == Kind.STATE_UPDATE:
-        b = r.u8("slot")
-        if b >= MAX_SLOTS:
-            raise RemoteProtocolError(f"slot {b} beyond the limit of {MAX_SLOTS - 1}")
+        b = r.slot("slot")
         msg = StateUpdate(b, read_fields(r, r.u8("field mask")))
     elif first == Kind.SNAPSHOT:
         msg = _decode_snapshot(r)
@@ -184,31 +207,30 @@ def decode(data: bytes) -> BinaryMessage:
     return msg
 
 
-def room_frame_update_count(data: bytes) -> int:
+def room_frame_update_count(data: bytes, version: int = PROTOCOL_VERSION) -> int:
     """How many avatar updates a RoomFrame holds, read from its first bytes only (for load
     tests that count what they receive without decoding it)."""
     if not data or not data[0] & Kind.ROOM_FRAME:
         raise RemoteProtocolError("not a RoomFrame")
     n = data[0] & FRAME_COUNT
     if n == _COUNT_ESCAPE:
-        if len(data) < 2:
-            raise RemoteProtocolError("truncated message: expected update count")
-        n += data[1]
+        r = Reader(bytes(data[1:6]), version)
+        n += r.count("update count", 1 << 32)
     return n
 
 
 def _decode_room_frame(r: Reader, first: int) -> RoomFrame:
     n = first & FRAME_COUNT
     if n == _COUNT_ESCAPE:
-        n += r.u8("update count")
-        if n > MAX_SLOTS:
-            raise RemoteProtocolError(f"update count {n} beyond the limit of {MAX_SLOTS}")
+        n += r.count("update count", 1 << 32)
+        if n > r.max_slots:
+            raise RemoteProtocolError(f"update count {n} beyond the limit of {r.max_slots}")
     epoch = r.varint("epoch")
     seq = r.u16("seq")
     joins: tuple[Join, ...] = ()
     leaves: tuple[int, ...] = ()
     if first & FRAME_PRESENCE:
-        count = r.count("leave count", MAX_SLOTS)
+        count = r.count("leave count", r.max_slots)
         prev = -1
         left = []
         for _ in range(count):

@@ -12,6 +12,7 @@ from .errors import CloseCode, LocalProtocolError, RemoteProtocolError
 from .messages import (
     MAX_AVATAR_ID_LENGTH,
     MAX_SLOTS,
+    MAX_SLOTS_V2,
     Claim,
     ControlMessage,
     ErrorMessage,
@@ -22,6 +23,10 @@ from .messages import (
 
 #: The largest control message accepted, in bytes of UTF-8 (bigger: close 1009).
 MAX_CONTROL_SIZE = 65536
+#: v2: the most a server's Roster may take (a room of 4096 avatars with a few asset URLs
+#: each); every other control message, and everything a client sends, stays within
+#: MAX_CONTROL_SIZE (the server's frame cap enforces it before any parsing).
+MAX_ROSTER_SIZE = 1 << 20
 #: Tokens and URLs are opaque strings, bounded so a hostile peer cannot make us store much.
 MAX_STRING_LENGTH = 4096
 
@@ -62,12 +67,14 @@ def encode_control(msg: ControlMessage) -> str:
     return text
 
 
-def decode_control(text: str | bytes) -> ControlMessage:
-    """The control message in one websocket text frame."""
+def decode_control(text: str | bytes, max_size: int = MAX_ROSTER_SIZE) -> ControlMessage:
+    """The control message in one websocket text frame. ``max_size``: a server reading a
+    client passes MAX_CONTROL_SIZE; anything but a Roster over MAX_CONTROL_SIZE is refused
+    in any case."""
     size = len(text) if isinstance(text, bytes) else len(text.encode("utf-8", "replace"))
-    if size > MAX_CONTROL_SIZE:
+    if size > max_size:
         raise RemoteProtocolError(
-            f"control message of {size} bytes exceeds {MAX_CONTROL_SIZE}",
+            f"control message of {size} bytes exceeds {max_size}",
             code=CloseCode.MESSAGE_TOO_BIG,
         )
     try:
@@ -77,6 +84,11 @@ def decode_control(text: str | bytes) -> ControlMessage:
     if not isinstance(obj, dict):
         raise RemoteProtocolError("control message is not a JSON object")
     kind = obj.get("type")
+    if kind != "roster" and size > MAX_CONTROL_SIZE:
+        raise RemoteProtocolError(
+            f"control message of {size} bytes exceeds {MAX_CONTROL_SIZE}",
+            code=CloseCode.MESSAGE_TOO_BIG,
+        )
     if kind == "hello":
         return _hello(_Obj(obj, "hello"))
     if kind == "roster":
@@ -147,9 +159,9 @@ def _hello(o: _Obj) -> Hello:
 def _roster(o: _Obj) -> Roster:
     members = []
     seen: set[int] = set()
-    for i, item in enumerate(o.array("members", MAX_SLOTS)):
+    for i, item in enumerate(o.array("members", MAX_SLOTS_V2)):
         m = _Obj(item, f"roster.members[{i}]")
-        slot = m.integer("slot", 0, MAX_SLOTS - 1)
+        slot = m.integer("slot", 0, MAX_SLOTS_V2 - 1)
         if slot in seen:
             raise RemoteProtocolError(f"roster.members[{i}]: slot {slot} listed twice")
         seen.add(slot)
@@ -163,7 +175,7 @@ def _roster(o: _Obj) -> Roster:
             )
         members.append(Member(slot, m.avatar_id("avatar_id"), tuple(sorted(assets.items()))))
     driven = []
-    for s in o.array("driven", MAX_SLOTS):
+    for s in o.array("driven", MAX_SLOTS_V2):
         if type(s) is not int or s not in seen:
             raise RemoteProtocolError(f"roster: driven slot {s!r} is not a member's slot")
         driven.append(s)

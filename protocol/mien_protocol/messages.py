@@ -9,8 +9,17 @@ from dataclasses import dataclass, fields
 
 #: Highest expression id (ids are u8); 0..7 are the built-in expressions.
 MAX_EXPRESSION_ID = 255
-#: Slots are 0..MAX_SLOTS-1 (7 bits on the wire: a room holds at most 128 avatars in v1).
+#: Slots are 0..MAX_SLOTS-1 in protocol v1 (a u8 slot; 7 bits in an entry's slot byte).
 MAX_SLOTS = 128
+#: Slots are 0..MAX_SLOTS_V2-1 in protocol v2 (varint slots; SPEC.md 2).
+MAX_SLOTS_V2 = 4096
+
+
+def max_slots(version: int) -> int:
+    """How many slots (avatars) a room may hold in protocol ``version``."""
+    return MAX_SLOTS if version < 2 else MAX_SLOTS_V2
+
+
 #: Avatar ids are 1..64 printable ASCII characters (0x21..0x7E).
 MAX_AVATAR_ID_LENGTH = 64
 #: The gaze speed a receiver assumes until an avatar sends one (per second).

@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .codec import decode, encode
+from .codec import PROTOCOL_VERSION, decode, encode
 from .errors import CloseCode, RemoteProtocolError
 from .messages import (
     DEFAULT_FIELDS,
@@ -28,8 +29,8 @@ from .messages import (
 from .quant import quantise
 
 VALID_FORMAT = (
-    "mien binary protocol v1 golden vectors (protocol/SPEC.md). Each vector: name, hex (the "
-    "whole websocket binary message), message. A message is an object with 'type' one of "
+    "mien binary protocol v{version} golden vectors (protocol/SPEC.md). Each vector: name, "
+    "hex (the whole websocket binary message), message. A message is an object with 'type' one of "
     "state_update {slot, fields}, snapshot_request {}, ping {nonce}, pong {nonce}, "
     "room_frame {epoch, seq, updates: [{slot, fields}], joins: [{slot, avatar_id}], "
     "leaves: [slot]}, snapshot {epoch, seq, members: [{slot, avatar_id}], entries: "
@@ -41,7 +42,7 @@ VALID_FORMAT = (
     "fail as truncated, and hex plus any trailing byte must fail."
 )
 INVALID_FORMAT = (
-    "mien binary protocol v1 malformed inputs (protocol/SPEC.md). Each vector: name, hex, "
+    "mien binary protocol v{version} malformed inputs (protocol/SPEC.md). Each vector: name, hex, "
     "code (the websocket close code the receiver closes with), error (a fragment that the "
     "decoder's error message contains). Decoding hex must fail with exactly that code."
 )
@@ -251,10 +252,58 @@ INVALID: list[tuple[str, str, CloseCode, str]] = [
 ]
 
 
-def _check_prefixes(name: str, data: bytes) -> None:
+# Version 2 (SPEC.md 2, 4.2): varint slots and counts, the slot escape 0x7F in an entry's
+# slot byte. Every v1 vector above without slot 127 or a count of 128 has the same bytes in
+# v2 (tests/protocol/test_protocol_vectors_v2.py checks that too).
+_WIDE = (126, 127, 128, 300, 4095)
+VALID_V2: list[tuple[str, BinaryMessage]] = [
+    ("state_update_slot_127", StateUpdate(127, Fields(eyes=(1.0, 0.0)))),
+    ("state_update_slot_128_varint", StateUpdate(128, Fields(gaze=(0.5, -0.25)))),
+    ("state_update_slot_4095", StateUpdate(4095, Fields(wrinkle=1.0))),
+    ("room_frame_slot_escape", RoomFrame(1, 42, (_gaze(127, 0.3, 0.1),))),
+    (
+        "room_frame_slot_escape_with_repeat_mask",
+        RoomFrame(1, 44, tuple(AvatarEntry(s, _TRACKING) for s in _WIDE)),
+    ),
+    (
+        "room_frame_200_updates_count_varint",
+        RoomFrame(3, 4, tuple(_gaze(s, 0, s % 128 / 127) for s in range(200))),
+    ),
+    (
+        "room_frame_presence_wide_slots",
+        RoomFrame(1, 45, (_gaze(200, -0.5, 0.5),), (Join(200, "p200"),), (130, 4000)),
+    ),
+    (
+        "snapshot_wide_slots",
+        Snapshot(
+            5,
+            11,
+            (AvatarEntry(127, DEFAULT_FIELDS.merge(_TRACKING)), AvatarEntry(1000, DEFAULT_FIELDS)),
+            (Join(5, "e"), Join(127, "f"), Join(1000, "g")),
+        ),
+    ),
+]
+INVALID_V2: list[tuple[str, str, CloseCode, str]] = [
+    ("state_update_slot_beyond_limit", "0280200800" + "00", _P, "slot 4096 beyond the limit"),
+    ("state_update_slot_non_canonical", "0280000800" + "00", _P, "non-canonical varint for slot"),
+    ("entry_slot_escape_non_canonical", "810100007f800008" + "0000", _P, "non-canonical varint"),
+    ("entry_slot_escape_beyond_limit", "810100007f811f08" + "0000", _P, "entry slot 4096 beyond"),
+    (
+        "entry_slots_not_ascending_escape",
+        "82010000" + "7f4908" + "0000" + "7f09" + "0000",
+        _P,
+        "slot 136 after 200",
+    ),
+    ("update_count_beyond_limit", "bfc21f0100", _P, "update count 4097 beyond"),
+    ("leave_slot_non_canonical", "c000000001800000", _P, "non-canonical varint for leave slot"),
+    ("member_count_beyond_limit", "01000000817f", _P, "member count 16257 beyond"),
+]
+
+
+def _check_prefixes(name: str, data: bytes, version: int) -> None:
     for n in range(len(data)):
         try:
-            decode(data[:n])
+            decode(data[:n], version)
         except RemoteProtocolError as exc:
             if "truncated" not in exc.message:
                 raise AssertionError(f"{name}: prefix {n} fails as {exc.message!r}") from None
@@ -262,30 +311,53 @@ def _check_prefixes(name: str, data: bytes) -> None:
             raise AssertionError(f"{name}: prefix of {n} bytes decodes")
 
 
-def valid_document() -> dict[str, Any]:
+def valid_document(version: int = 1) -> dict[str, Any]:
     vectors = []
-    for name, msg in VALID:
-        data = encode(msg)
+    for name, msg in VALID if version == 1 else VALID_V2:
+        data = encode(msg, version)
         expected = quantise(msg)
-        if decode(data) != expected:
+        if decode(data, version) != expected:
             raise AssertionError(f"{name}: does not round-trip")
-        _check_prefixes(name, data)
+        _check_prefixes(name, data, version)
         vectors.append({"name": name, "hex": data.hex(), "message": message_to_json(expected)})
-    return {"format": VALID_FORMAT, "version": 1, "vectors": vectors}
+    return {
+        "format": VALID_FORMAT.replace("{version}", str(version)),
+        "version": version,
+        "vectors": vectors,
+    }
 
 
-def invalid_document() -> dict[str, Any]:
+def invalid_document(version: int = 1) -> dict[str, Any]:
     vectors = []
-    for name, hexstr, code, fragment in INVALID:
+    for name, hexstr, code, fragment in INVALID if version == 1 else INVALID_V2:
         try:
-            decode(bytes.fromhex(hexstr))
+            decode(bytes.fromhex(hexstr), version)
         except RemoteProtocolError as exc:
             if fragment not in exc.message or exc.code != code:
                 raise AssertionError(f"{name}: fails as {exc!r}, not {fragment!r}") from None
         else:
             raise AssertionError(f"{name}: decodes")
         vectors.append({"name": name, "hex": hexstr, "code": int(code), "error": fragment})
-    return {"format": INVALID_FORMAT, "version": 1, "vectors": vectors}
+    return {
+        "format": INVALID_FORMAT.replace("{version}", str(version)),
+        "version": version,
+        "vectors": vectors,
+    }
+
+
+#: The vector files, by name: what ``main`` writes and the tests compare.
+FILES: dict[str, tuple[Callable[[int], dict[str, Any]], int]] = {
+    "codec_valid.json": (valid_document, 1),
+    "codec_invalid.json": (invalid_document, 1),
+    f"codec_v{PROTOCOL_VERSION}_valid.json": (valid_document, PROTOCOL_VERSION),
+    f"codec_v{PROTOCOL_VERSION}_invalid.json": (invalid_document, PROTOCOL_VERSION),
+}
+
+
+def document(filename: str) -> dict[str, Any]:
+    """What the vectors file ``filename`` must hold."""
+    make, version = FILES[filename]
+    return make(version)
 
 
 def render(document: dict[str, Any]) -> str:
@@ -301,12 +373,10 @@ def main(argv: list[str] | None = None) -> int:
     from .data import vectors_dir
 
     out = Path(argv[0]) if argv else vectors_dir()
-    for filename, document in (
-        ("codec_valid.json", valid_document()),
-        ("codec_invalid.json", invalid_document()),
-    ):
-        (out / filename).write_text(render(document), encoding="ascii")
-        print(f"wrote {out / filename} ({len(document['vectors'])} vectors)")
+    for filename in FILES:
+        doc = document(filename)
+        (out / filename).write_text(render(doc), encoding="ascii")
+        print(f"wrote {out / filename} ({len(doc['vectors'])} vectors)")
     return 0
 
 

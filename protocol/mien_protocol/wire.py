@@ -1,7 +1,11 @@
 """The binary building blocks shared by every message (SPEC.md, "Building blocks"): a
 bounds-checked ``Reader``, LEB128 varints, slots, avatar ids, and the field mask with its
 payload. Encoders here trust their caller to have validated ranges; readers trust nothing
-and raise ``RemoteProtocolError`` naming the problem ("truncated ..." when bytes run out)."""
+and raise ``RemoteProtocolError`` naming the problem ("truncated ..." when bytes run out).
+
+Version 1 writes slots and counts as u8 (slots 0..127); version 2 writes them as varints
+and extends an entry's slot byte (SPEC.md 2, 4.2), which leaves every v1 message with
+slots below 127 and counts below 128 byte for byte the same."""
 
 from __future__ import annotations
 
@@ -9,7 +13,7 @@ import struct
 from itertools import pairwise
 
 from .errors import LocalProtocolError, RemoteProtocolError
-from .messages import MAX_AVATAR_ID_LENGTH, MAX_SLOTS, AvatarEntry, Fields, Join
+from .messages import MAX_AVATAR_ID_LENGTH, AvatarEntry, Fields, Join, max_slots
 from .quant import (
     EYELID_SCALE,
     GAZE_SCALE,
@@ -34,6 +38,8 @@ WRINKLE = 0x40
 RESERVED = 0x80
 #: In an entry's slot byte: this entry reuses the previous entry's mask (no mask byte).
 REPEAT_MASK = 0x80
+#: v2, in an entry's slot byte: slot 127 or above; a varint (slot - 127) follows.
+SLOT_ESCAPE = 0x7F
 
 MAXU32 = 0xFFFFFFFF
 _I8X2 = struct.Struct("<bb")
@@ -45,11 +51,13 @@ U32 = struct.Struct("<I")
 class Reader:
     """A cursor over one message; every read names what it expected, for error text."""
 
-    __slots__ = ("data", "pos")
+    __slots__ = ("data", "max_slots", "pos", "wide")
 
-    def __init__(self, data: bytes) -> None:
+    def __init__(self, data: bytes, version: int = 2) -> None:
         self.data = data
         self.pos = 0
+        self.wide = version >= 2  # v2: varint slots and counts
+        self.max_slots = max_slots(version)
 
     def u8(self, what: str) -> int:
         pos = self.pos
@@ -90,19 +98,33 @@ class Reader:
         raise RemoteProtocolError(f"varint for {what} exceeds 32 bits")
 
     def count(self, what: str, limit: int) -> int:
-        n = self.u8(what)
+        """A count: u8 in v1, varint in v2; at most ``limit``."""
+        n = self.varint(what) if self.wide else self.u8(what)
         if n > limit:
             raise RemoteProtocolError(f"{what} {n} beyond the limit of {limit}")
         return n
 
-    def slot(self, what: str, after: int) -> int:
-        """A u8 slot, which must be below MAX_SLOTS and above ``after`` (lists ascend)."""
-        s = self.u8(what)
-        if s >= MAX_SLOTS:
-            raise RemoteProtocolError(f"{what} {s} beyond the limit of {MAX_SLOTS - 1}")
+    def slot(self, what: str, after: int = -1) -> int:
+        """A slot (u8 in v1, varint in v2), below the version's slot limit and above
+        ``after`` (lists ascend)."""
+        s = self.varint(what) if self.wide else self.u8(what)
+        if s >= self.max_slots:
+            raise RemoteProtocolError(f"{what} {s} beyond the limit of {self.max_slots - 1}")
         if s <= after:
             raise RemoteProtocolError(f"{what}s not ascending: slot {s} after slot {after}")
         return s
+
+    def entry_slot(self) -> tuple[int, bool]:
+        """An entry's slot and repeat flag (SPEC.md 4.2)."""
+        b = self.u8("entry slot")
+        s = b & ~REPEAT_MASK
+        if s == SLOT_ESCAPE and self.wide:
+            s += self.varint("entry slot")
+            if s >= self.max_slots:
+                raise RemoteProtocolError(
+                    f"entry slot {s} beyond the limit of {self.max_slots - 1}"
+                )
+        return s, bool(b & REPEAT_MASK)
 
     def end(self) -> None:
         extra = len(self.data) - self.pos
@@ -122,17 +144,35 @@ def check_u32(value: int, what: str) -> None:
         raise LocalProtocolError(f"{what} {value!r} is not in 0..{MAXU32}")
 
 
-def check_slot(slot: int) -> None:
-    if type(slot) is not int or not 0 <= slot < MAX_SLOTS:
-        raise LocalProtocolError(f"slot {slot!r} is not in 0..{MAX_SLOTS - 1}")
+def check_slot(slot: int, version: int = 2) -> None:
+    limit = max_slots(version)
+    if type(slot) is not int or not 0 <= slot < limit:
+        raise LocalProtocolError(f"slot {slot!r} is not in 0..{limit - 1}")
+
+
+def write_count(out: bytearray, n: int, version: int) -> None:
+    """A count or slot number: u8 in v1 (callers keep it below 256), varint in v2."""
+    if version >= 2:
+        write_varint(out, n)
+    else:
+        out.append(n)
+
+
+def write_entry_slot(out: bytearray, slot: int, repeat: bool, version: int) -> None:
+    flag = REPEAT_MASK if repeat else 0
+    if slot < SLOT_ESCAPE or version < 2:
+        out.append(slot | flag)
+    else:
+        out.append(SLOT_ESCAPE | flag)
+        write_varint(out, slot - SLOT_ESCAPE)
 
 
 def _valid_avatar_id(raw: bytes) -> bool:
     return 1 <= len(raw) <= MAX_AVATAR_ID_LENGTH and all(0x21 <= b <= 0x7E for b in raw)
 
 
-def write_join(out: bytearray, join: Join) -> None:
-    check_slot(join.slot)
+def write_join(out: bytearray, join: Join, version: int = 2) -> None:
+    check_slot(join.slot, version)
     try:
         raw = join.avatar_id.encode("ascii")
     except (UnicodeEncodeError, AttributeError):
@@ -141,13 +181,13 @@ def write_join(out: bytearray, join: Join) -> None:
         raise LocalProtocolError(
             f"avatar id {join.avatar_id!r} is not 1..{MAX_AVATAR_ID_LENGTH} printable ASCII"
         )
-    out.append(join.slot)
+    write_count(out, join.slot, version)
     out.append(len(raw))
     out += raw
 
 
 def read_joins(r: Reader, what: str) -> tuple[Join, ...]:
-    n = r.count(f"{what} count", MAX_SLOTS)
+    n = r.count(f"{what} count", r.max_slots)
     joins = []
     prev = -1
     for _ in range(n):
@@ -250,22 +290,22 @@ def read_fields(r: Reader, mask: int) -> Fields:
     return Fields(expressions, eyes, gaze, gaze_speed, head, wrinkle)
 
 
-def write_entries(out: bytearray, entries: tuple[AvatarEntry, ...] | list[AvatarEntry]) -> None:
+def write_entries(
+    out: bytearray, entries: tuple[AvatarEntry, ...] | list[AvatarEntry], version: int = 2
+) -> None:
     """Entries by ascending slot; an entry whose mask equals the previous one's sets
     REPEAT_MASK in its slot byte instead of repeating the mask."""
     prev_slot = -1
     prev_mask = -1
     for e in sorted(entries, key=_entry_slot) if _unsorted(entries) else entries:
-        check_slot(e.slot)
+        check_slot(e.slot, version)
         if e.slot == prev_slot:
             raise LocalProtocolError(f"slot {e.slot} has two entries in one message")
         mask, payload = encode_fields(e.fields)
         if mask == 0:
             raise LocalProtocolError(f"entry for slot {e.slot} has no fields")
-        if mask == prev_mask:
-            out.append(e.slot | REPEAT_MASK)
-        else:
-            out.append(e.slot)
+        write_entry_slot(out, e.slot, mask == prev_mask, version)
+        if mask != prev_mask:
             out.append(mask)
         out += payload
         prev_slot, prev_mask = e.slot, mask
@@ -284,11 +324,10 @@ def read_entries(r: Reader, n: int) -> tuple[AvatarEntry, ...]:
     prev_slot = -1
     prev_mask = -1
     for _ in range(n):
-        b = r.u8("entry slot")
-        slot = b & ~REPEAT_MASK
+        slot, repeat = r.entry_slot()
         if slot <= prev_slot:
             raise RemoteProtocolError(f"entry slots not ascending: slot {slot} after {prev_slot}")
-        if b & REPEAT_MASK:
+        if repeat:
             if prev_mask < 0:
                 raise RemoteProtocolError("repeat-mask flag on the first entry")
             mask = prev_mask

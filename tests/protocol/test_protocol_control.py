@@ -38,7 +38,7 @@ def test_hello_json_shape_is_the_documented_one() -> None:
     text = encode_control(MESSAGES[0])
     assert json.loads(text) == {
         "type": "hello",
-        "version": 1,
+        "version": PROTOCOL_VERSION,
         "token": "room-token",
         "claims": [{"avatar_id": "bob", "owner_token": "owner-secret"}],
     }
@@ -67,8 +67,8 @@ def test_unknown_keys_are_ignored_for_forward_compatibility() -> None:
         ),
         (
             '{"type": "roster", "version": 1, "room": "r", "driven": [], "expression_library": "",'
-            ' "members": [{"slot": 200, "avatar_id": "a", "assets": {}}]}',
-            "roster.members[0]: field 'slot' must be an integer in 0..127",
+            ' "members": [{"slot": 5000, "avatar_id": "a", "assets": {}}]}',
+            "roster.members[0]: field 'slot' must be an integer in 0..4095",
         ),
         (
             '{"type": "roster", "version": 1, "room": "r", "driven": [4], "expression_library": "",'

@@ -73,7 +73,7 @@ def test_unencodable_fields_are_a_local_error(fields: Fields, fragment: str) -> 
 @pytest.mark.parametrize(
     ("msg", "fragment"),
     [
-        (StateUpdate(128, Fields(wrinkle=0.1)), "slot 128"),
+        (StateUpdate(4096, Fields(wrinkle=0.1)), "slot 4096"),
         (RoomFrame(0, 65536), "seq 65536"),
         (RoomFrame(-1, 0), "epoch -1"),
         (RoomFrame(0, 0, (AvatarEntry(1, Fields(wrinkle=0.1)),) * 2), "two entries"),

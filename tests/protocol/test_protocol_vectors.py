@@ -18,6 +18,7 @@ def _load(name: str) -> dict[str, Any]:
     return doc
 
 
+V = 1  # codec_valid.json and codec_invalid.json pin version 1 (test_protocol_vectors_v2.py: 2)
 VALID = _load("codec_valid.json")["vectors"]
 INVALID = _load("codec_invalid.json")["vectors"]
 
@@ -28,12 +29,12 @@ def _ids(vs: list[dict[str, Any]]) -> list[str]:
 
 @pytest.mark.parametrize("vector", VALID, ids=_ids(VALID))
 def test_valid_vector_decodes_to_its_message(vector: dict[str, Any]) -> None:
-    assert decode(bytes.fromhex(vector["hex"])) == vectors.message_from_json(vector["message"])
+    assert decode(bytes.fromhex(vector["hex"]), V) == vectors.message_from_json(vector["message"])
 
 
 @pytest.mark.parametrize("vector", VALID, ids=_ids(VALID))
 def test_valid_vector_message_encodes_to_its_bytes(vector: dict[str, Any]) -> None:
-    assert encode(vectors.message_from_json(vector["message"])).hex() == vector["hex"]
+    assert encode(vectors.message_from_json(vector["message"]), V).hex() == vector["hex"]
 
 
 @pytest.mark.parametrize("vector", VALID, ids=_ids(VALID))
@@ -41,7 +42,7 @@ def test_every_strict_prefix_is_truncated(vector: dict[str, Any]) -> None:
     data = bytes.fromhex(vector["hex"])
     for n in range(len(data)):
         with pytest.raises(RemoteProtocolError, match="truncated") as info:
-            decode(data[:n])
+            decode(data[:n], V)
         assert info.value.code == 4400
 
 
@@ -49,13 +50,13 @@ def test_every_strict_prefix_is_truncated(vector: dict[str, Any]) -> None:
 @pytest.mark.parametrize("extra", [b"\x00", b"\x80\x01"])
 def test_trailing_bytes_are_rejected(vector: dict[str, Any], extra: bytes) -> None:
     with pytest.raises(RemoteProtocolError, match="trailing"):
-        decode(bytes.fromhex(vector["hex"]) + extra)
+        decode(bytes.fromhex(vector["hex"]) + extra, V)
 
 
 @pytest.mark.parametrize("vector", INVALID, ids=_ids(INVALID))
 def test_invalid_vector_fails_with_its_code_and_message(vector: dict[str, Any]) -> None:
     with pytest.raises(RemoteProtocolError) as info:
-        decode(bytes.fromhex(vector["hex"]))
+        decode(bytes.fromhex(vector["hex"]), V)
     assert info.value.code == vector["code"]
     assert vector["error"] in info.value.message
 

@@ -1,0 +1,227 @@
+"""Field blocks: an avatar's field mask and payload kept as their wire bytes (``mask u8,
+payload``, SPEC.md 4.1), for a relay that merges and forwards state without turning it
+into floats and back. A server takes the block straight out of a StateUpdate
+(``parse_state_update``, which accepts exactly what ``decode`` accepts), merges blocks per
+field (``merge``, latest wins) and writes them into a RoomFrame or Snapshot
+(``encode_room_frame_blocks``, ``encode_snapshot_blocks``) with the same bytes ``encode``
+would produce for the decoded messages.
+
+A block's parts are six byte strings or None, in mask-bit order: expressions (its form is
+implied by the length: 2 bytes = one pair, 4 = two pairs, otherwise the counted form),
+eyes, gaze, gaze speed, head, wrinkle."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from .codec import PROTOCOL_VERSION, Kind, decode, write_frame_head, write_joins, write_presence
+from .errors import LocalProtocolError, RemoteProtocolError
+from .messages import DEFAULT_FIELDS, Fields, Join, StateUpdate
+from .sequence import SEQ_MODULUS
+from .wire import (
+    EXPR_COUNTED,
+    EXPR_FORM,
+    EYES,
+    GAZE,
+    GAZE_SPEED,
+    HEAD,
+    RESERVED,
+    U16,
+    WRINKLE,
+    check_u32,
+    encode_fields,
+    write_count,
+    write_entry_slot,
+    write_varint,
+)
+
+Parts = list[bytes | None]
+
+# The fixed payload size of each mask whose expressions are absent or in a short form;
+# -1 where the size is not fixed (counted expressions) or the mask is invalid.
+_FIXED_SIZE = [-1] * 256
+for _m in range(1, 128):
+    if _m & EXPR_FORM != EXPR_COUNTED:
+        _FIXED_SIZE[_m] = (
+            2 * (_m & EXPR_FORM)
+            + (1 if _m & EYES else 0)
+            + (2 if _m & GAZE else 0)
+            + (1 if _m & GAZE_SPEED else 0)
+            + (3 if _m & HEAD else 0)
+            + (1 if _m & WRINKLE else 0)
+        )
+_SIZES = (1, 2, 1, 3, 1)  # eyes, gaze, gaze speed, head, wrinkle
+_BITS = (EYES, GAZE, GAZE_SPEED, HEAD, WRINKLE)
+
+
+def presence(mask: int) -> int:
+    """The fields a mask carries, one bit each (bit 0: expressions, bits 2-6 as in the
+    mask): ``presence(a) & ~presence(b) == 0`` means b carries every field a does."""
+    return (1 if mask & EXPR_FORM else 0) | (mask & 0x7C)
+
+
+def block_of(fields: Fields) -> bytes:
+    """The block of ``fields`` (quantised; LocalProtocolError when there is none)."""
+    mask, payload = encode_fields(fields)
+    if mask == 0:
+        raise LocalProtocolError("an entry must carry a field")
+    return bytes((mask,)) + payload
+
+
+#: The block of DEFAULT_FIELDS: what a Snapshot need not carry.
+DEFAULT_BLOCK = block_of(DEFAULT_FIELDS)
+
+
+def parse_state_update(data: bytes, version: int = PROTOCOL_VERSION) -> tuple[int, bytes]:
+    """(slot, block) of the StateUpdate in ``data``. Accepts exactly what ``decode``
+    accepts (the common shapes are checked on the bytes; anything else is decoded, which
+    raises the precise RemoteProtocolError)."""
+    n = len(data)
+    if n >= 4 and data[0] == Kind.STATE_UPDATE and data[1] < 0x80:  # one-byte slot
+        mask = data[2]
+        if _FIXED_SIZE[mask] == n - 3:
+            pos = 3
+            form = mask & EXPR_FORM
+            ok = True
+            if form == 1:
+                ok = data[4] != 0
+            elif form == 2:
+                ok = data[4] != 0 and data[6] != 0 and data[3] < data[5]
+            pos += 2 * form
+            if mask & EYES:
+                pos += 1
+            if mask & GAZE:
+                ok = ok and data[pos] != 0x80 and data[pos + 1] != 0x80
+                pos += 2
+            if mask & GAZE_SPEED:
+                pos += 1
+            if mask & HEAD:
+                ok = ok and 0x80 not in data[pos : pos + 3]
+            if ok:
+                return data[1], bytes(data[2:])
+    msg = decode(data, version)
+    if not isinstance(msg, StateUpdate):
+        raise RemoteProtocolError(f"expected a StateUpdate, got {type(msg).__name__}")
+    return msg.slot, block_of(msg.fields)
+
+
+def parts(block: bytes) -> Parts:
+    """The six parts of a valid block (see the module docstring)."""
+    mask = block[0]
+    out: Parts = [None] * 6
+    pos = 1
+    form = mask & EXPR_FORM
+    if form:
+        size = 2 * block[1] + 1 if form == EXPR_COUNTED else 2 * form
+        out[0] = block[pos : pos + size]
+        pos += size
+    for i in range(5):
+        if mask & _BITS[i]:
+            end = pos + _SIZES[i]
+            out[i + 1] = block[pos:end]
+            pos = end
+    return out
+
+
+def join(p: Parts) -> bytes:
+    """The block holding parts ``p`` (the inverse of ``parts``)."""
+    mask = 0
+    chunks: list[bytes] = [b""]
+    expr = p[0]
+    if expr is not None:
+        n = len(expr)
+        mask = 1 if n == 2 else 2 if n == 4 else EXPR_COUNTED
+        chunks.append(expr)
+    for i in range(5):
+        part = p[i + 1]
+        if part is not None:
+            mask |= _BITS[i]
+            chunks.append(part)
+    if mask & RESERVED or not mask:
+        raise LocalProtocolError("a block must carry a field")
+    chunks[0] = bytes((mask,))
+    return b"".join(chunks)
+
+
+def merge(older: bytes, newer: bytes) -> bytes:
+    """``older`` overlaid with ``newer``: per field, the latest present value wins."""
+    if not presence(older[0]) & ~presence(newer[0]):
+        return newer  # newer carries every field older has (continuous motion)
+    p = parts(older)
+    for i, part in enumerate(parts(newer)):
+        if part is not None:
+            p[i] = part
+    return join(p)
+
+
+def _check_seq(epoch: int, seq: int) -> None:
+    check_u32(epoch, "epoch")
+    if not 0 <= seq < SEQ_MODULUS:
+        raise LocalProtocolError(f"seq {seq!r} is not in 0..{SEQ_MODULUS - 1}")
+
+
+def _write_blocks(out: bytearray, entries: Sequence[tuple[int, bytes]], version: int) -> None:
+    prev_slot = -1
+    prev_mask = -1
+    for slot, block in entries:
+        if slot <= prev_slot:
+            raise LocalProtocolError(f"entry slots not ascending: {slot} after {prev_slot}")
+        mask = block[0]
+        if mask == prev_mask:
+            if slot < 0x7F:
+                out.append(slot | 0x80)
+            else:
+                write_entry_slot(out, slot, True, version)
+            out += block[1:]
+        else:
+            if slot < 0x7F:
+                out.append(slot)
+            else:
+                write_entry_slot(out, slot, False, version)
+            out += block
+        prev_slot, prev_mask = slot, mask
+
+
+def presence_section(
+    joins: Sequence[Join], leaves: Sequence[int], version: int = PROTOCOL_VERSION
+) -> bytes:
+    """A RoomFrame's presence section (leaves ascending), for ``encode_room_frame_blocks``."""
+    out = bytearray()
+    write_presence(out, joins, sorted(leaves), version)
+    return bytes(out)
+
+
+def encode_room_frame_blocks(
+    epoch: int,
+    seq: int,
+    entries: Sequence[tuple[int, bytes]],
+    presence_bytes: bytes = b"",
+    version: int = PROTOCOL_VERSION,
+) -> bytes:
+    """A RoomFrame from (slot, block) entries in ascending slot order and a presence
+    section (``presence_section``; empty: none). The caller keeps updates off slots that
+    leave in the same frame."""
+    _check_seq(epoch, seq)
+    out = bytearray()
+    write_frame_head(out, epoch, seq, len(entries), bool(presence_bytes), version)
+    out += presence_bytes
+    _write_blocks(out, entries, version)
+    return bytes(out)
+
+
+def encode_snapshot_blocks(
+    epoch: int,
+    seq: int,
+    members: Sequence[Join],
+    entries: Sequence[tuple[int, bytes]],
+    version: int = PROTOCOL_VERSION,
+) -> bytes:
+    """A Snapshot from members (ascending slots) and full-state blocks of members."""
+    _check_seq(epoch, seq)
+    out = bytearray((Kind.SNAPSHOT,))
+    write_varint(out, epoch)
+    out += U16.pack(seq)
+    write_joins(out, members, "members", version)
+    write_count(out, len(entries), version)
+    _write_blocks(out, entries, version)
+    return bytes(out)
