@@ -44,6 +44,10 @@ class Backplane(Protocol):
     def subscribe(self, node: str, room: str, handler: Handler) -> Callable[[], None]:
         """Call ``handler`` for other nodes' events in ``room``; returns the unsubscribe."""
 
+    def has_peers(self, node: str, room: str) -> bool:
+        """Whether another node takes ``room``'s events (when not, the hot path skips
+        building them)."""
+
 
 class InProcessBackplane:
     """Nodes in one process: ``publish`` calls the other nodes' handlers directly."""
@@ -58,6 +62,10 @@ class InProcessBackplane:
         for other, handler in list(subs.items()):
             if other != node:
                 handler(event)
+
+    def has_peers(self, node: str, room: str) -> bool:
+        subs = self._rooms.get(room)
+        return subs is not None and (len(subs) > 1 or node not in subs)
 
     def subscribe(self, node: str, room: str, handler: Handler) -> Callable[[], None]:
         subs = self._rooms.setdefault(room, {})

@@ -5,12 +5,40 @@ labels are removed when a room empties, which keeps the series bounded by live r
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterator
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+from prometheus_client.core import HistogramMetricFamily
+from prometheus_client.registry import Collector
 
 _TICK_BUCKETS = (0.00005, 0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05)
 _DELAY_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.02, 0.035, 0.05, 0.1, 0.25)
 _BYTES_BUCKETS = (2, 4, 6, 8, 12, 16, 24, 32, 64, 128, 512)
+
+
+class SizeHistogram(Collector):
+    """A histogram of small integer sizes for the hot path: ``add`` is one list increment
+    (no lock, no bucket search); buckets are summed up at scrape time."""
+
+    def __init__(self, name: str, doc: str, buckets: tuple[int, ...]) -> None:
+        self.name = name
+        self.doc = doc
+        self.buckets = buckets
+        self.counts = [0] * 257  # sizes 0..255, and 256 for anything bigger
+        self.total = 0
+
+    def add(self, n: int) -> None:
+        self.counts[n if n < 256 else 256] += 1
+        self.total += n
+
+    def collect(self) -> Iterator[HistogramMetricFamily]:
+        out = []
+        for b in self.buckets:
+            out.append((str(float(b)), float(sum(self.counts[: b + 1]))))
+        out.append(("+Inf", float(sum(self.counts))))
+        family = HistogramMetricFamily(self.name, self.doc)
+        family.add_metric([], out, float(self.total))
+        yield family
 
 
 class Metrics:
@@ -32,12 +60,12 @@ class Metrics:
             buckets=_BYTES_BUCKETS,
             registry=r,
         )
-        self.update_bytes = Histogram(
+        self.update_bytes = SizeHistogram(
             "mien_state_update_bytes",
             "Size of each StateUpdate received (bytes for one avatar's changed fields)",
-            buckets=_BYTES_BUCKETS,
-            registry=r,
+            _BYTES_BUCKETS,
         )
+        r.register(self.update_bytes)
         self.tick = Histogram(
             "mien_tick_seconds",
             "Time to build, encode and write one room frame to every member",

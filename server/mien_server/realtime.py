@@ -1,19 +1,25 @@
 """The realtime side's facade: ``Realtime(settings, directory, secret=...)`` owns the
-rooms of this node, their tick loops, the connection limits and the metrics, and gives
+rooms of this node, their frame loops, the connection limits and the metrics, and gives
 ``create_app`` a router (``/ws``), ``start``/``stop`` and ``metrics_text``. Room logic is
 in ``room`` (no I/O), byte moving in ``ws``; this module joins them to time and sockets.
 
-A room's tick: updates are merged into the room as they arrive; the first one wakes the
-room's task, which flushes at once when the last frame is at least one tick period old
-(a lone update goes out immediately) and otherwise at the end of the period (a busy room
-sends one frame per tick). One flush = one ``encode_room_frame`` whose bytes are written
-to every member whose socket can take it now; a member that cannot is skipped and later
-gets a Snapshot (latest state wins)."""
+When a room's frame goes out: updates are merged into the room as they arrive (on the
+bytes, synchronously, straight from the protocol's ``data_received``); the first change
+wakes the room's task, which flushes ``frame_delay_s`` later (so the changes of that window
+share one frame) but never sooner than ``1 / max_frame_hz`` after the previous frame. A
+lone update waits at most the delay, not a whole tick; a busy room sends at most
+``max_frame_hz`` frames a second, each holding the latest state of every avatar that
+changed. When the node is overloaded the loop runs late, frames come less often and hold
+more avatars each: delivered updates per second hold up, and no avatar falls further
+behind than one frame. One flush = one encoding whose bytes, framed once, are written to
+every member whose socket can take it now; a member that cannot is skipped and later gets
+a Snapshot (latest state wins)."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import time
 from dataclasses import dataclass
 from urllib.parse import urlsplit
@@ -21,7 +27,9 @@ from urllib.parse import urlsplit
 from fastapi import APIRouter
 from starlette.routing import WebSocketRoute
 
-from mien_protocol.codec import PROTOCOL_VERSION, decode, decode_control, encode, encode_control
+from mien_protocol.blocks import parse_state_update
+from mien_protocol.codec import SUPPORTED_VERSIONS, decode, decode_control, encode, encode_control
+from mien_protocol.control import MAX_CONTROL_SIZE
 from mien_protocol.errors import CloseCode, ProtocolError
 from mien_protocol.messages import (
     ErrorMessage,
@@ -46,9 +54,11 @@ from .limits import ConnectionCounter, LimitExceeded, Penalties, TokenBucket, Ve
 from .metrics import Metrics
 from .room import Flush, Room, RoomError
 from .settings import Settings
-from .ws import Connection, Refusal, WsEndpoint
+from .ws import Connection, Refusal, WsEndpoint, frame
 
 __all__ = ["Realtime", "Refusal"]
+
+log = logging.getLogger("mien.realtime")
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,16 +73,28 @@ class Ticket:
 
 
 class RoomRuntime:
-    """A Room with its tick task and its connections."""
+    """A Room with its frame task and its connections."""
 
     def __init__(self, rt: Realtime, info: RoomInfo, epoch: int) -> None:
         self.rt = rt
-        limit = min(rt.settings.max_members_per_room, info.max_members or 1 << 30)
-        self.room = Room(info.id, epoch, library_version=info.library_version, max_members=limit)
-        self.period = 1.0 / rt.settings.tick_hz
+        s = rt.settings
+        limit = min(s.max_members_per_room, info.max_members or 1 << 30)
+        self.room = Room(
+            info.id,
+            epoch,
+            library_version=info.library_version,
+            max_members=limit,
+            presence_interval=s.presence_interval_s,
+        )
+        self.delay = max(0.0, s.frame_delay_s)
+        self.gap = 1.0 / s.max_frame_hz
+        self.loop = asyncio.get_running_loop()
         self.dirty = asyncio.Event()
         self.first_change: float | None = None
         self.last_flush = -1e9
+        # hot counters as plain ints, added to the Prometheus series at scrape time
+        self.n_in = self.n_out = self.n_coalesced = self.n_dropped = self.n_skipped = 0
+        self.n_frames = 0
         m = rt.metrics
         self.m_in = m.bytes_in.labels(info.id)
         self.m_out = m.bytes_out.labels(info.id)
@@ -84,68 +106,102 @@ class RoomRuntime:
         self.unsubscribe = rt.backplane.subscribe(rt.node, info.id, self.on_remote)
         self.task = asyncio.create_task(self.run(), name=f"mien-room-{info.id}")
 
+    def sync_metrics(self) -> None:
+        for metric, attr in (
+            (self.m_in, "n_in"),
+            (self.m_out, "n_out"),
+            (self.m_coalesced, "n_coalesced"),
+            (self.m_dropped, "n_dropped"),
+            (self.m_skipped, "n_skipped"),
+            (self.m_frames, "n_frames"),
+        ):
+            n = getattr(self, attr)
+            if n:
+                metric.inc(n)
+                setattr(self, attr, 0)
+
     def changed(self) -> None:
         if self.first_change is None:
-            self.first_change = time.perf_counter()
+            self.first_change = self.loop.time()
             self.dirty.set()
 
     async def run(self) -> None:
-        loop = asyncio.get_running_loop()
+        loop = self.loop
         while True:
             await self.dirty.wait()
-            wait = self.last_flush + self.period - loop.time()
+            first = self.first_change
+            if first is None:
+                first = self.first_change = loop.time()
+            wait = max(first + self.delay, self.last_flush + self.gap) - loop.time()
             if wait > 0:
                 await asyncio.sleep(wait)
             self.dirty.clear()
-            self.last_flush = loop.time()
-            await self.tick()
-            if self.room.behind:
-                self.dirty.set()  # retry catch-ups next tick
+            try:
+                self.tick()
+            except Exception:  # a bug: log it, keep the room alive
+                log.exception("room %s: flush failed", self.room.id)
+            if self.room.has_work():  # catch-ups, announcements not yet due
+                self.changed()
 
-    async def tick(self) -> None:
+    def tick(self) -> None:
         t0 = time.perf_counter()
-        flush = self.room.flush()
         first, self.first_change = self.first_change, None
-        await self.deliver(flush)
-        t1 = time.perf_counter()
+        now = self.last_flush = self.loop.time()
+        flush = self.room.flush(now)
+        self.deliver(flush)
         if flush is not None:
+            t1 = time.perf_counter()
             m = self.rt.metrics
             m.tick.observe(t1 - t0)
-            self.m_frames.inc()
+            self.n_frames += 1
             if first is not None:
-                m.flush_delay.observe(t1 - first)
+                m.flush_delay.observe(self.loop.time() - first)
             if flush.updates:
                 m.avatar_bytes.observe(len(flush.frame) / flush.updates)
 
-    async def deliver(self, flush: Flush | None) -> None:
+    def deliver(self, flush: Flush | None) -> None:
+        """One pass over the members: the framed frame to every up-to-date member that
+        can take it now, the Roster/Snapshot path to the others."""
         room = self.room
+        framed = frame(flush.frame) if flush is not None else b""
+        size = len(flush.frame) if flush is not None else 0
         sent = skipped = 0
-        for conn in list(room.members):
+        current = room.current_roster()
+        for conn, member in list(room.members.items()):
             assert isinstance(conn, Connection)
-            payloads = room.deliver(conn, flush, conn.writable())
+            writable = conn.writable()
+            if (
+                writable
+                and flush is not None
+                and not member.behind
+                and member.roster_seen >= current
+                and conn.transport is not None
+            ):
+                conn.send_framed(framed)
+                sent += size
+                continue
+            payloads = room.deliver(conn, flush, writable)
             if payloads:
-                sent += await conn.write(payloads)
+                sent += conn.send(payloads)
             elif flush is not None:
                 skipped += 1
-        if sent:
-            self.m_out.inc(sent)
-        if skipped:
-            self.m_skipped.inc(skipped)
+        self.n_out += sent
+        self.n_skipped += skipped
 
-    async def catch_up(self, conn: Connection) -> None:
+    def catch_up(self, conn: Connection) -> None:
         """Write what a member that is behind (or new) needs now, if its socket can take it."""
         if conn in self.room.members:
             payloads = self.room.deliver(conn, None, conn.writable())
             if payloads:
-                self.m_out.inc(await conn.write(payloads))
+                self.n_out += conn.send(payloads)
             if self.room.behind:
-                self.dirty.set()
+                self.changed()
 
     def on_remote(self, event: Event) -> None:
         room = self.room
         if isinstance(event, AvatarState):
             if room.update_remote(event.avatar_id, event.fields):
-                self.m_coalesced.inc()
+                self.n_coalesced += 1
         elif isinstance(event, AvatarJoined):
             room.seat_remote(event.avatar_id, event.assets)
         elif isinstance(event, AvatarLeft):
@@ -159,67 +215,92 @@ class RoomRuntime:
 
 
 class Session:
-    """One joined connection: turns its messages into room operations."""
+    """One joined connection: turns its messages into room operations, synchronously
+    (``feed`` runs inside the protocol's ``data_received``); raises Refusal to close."""
 
-    __slots__ = ("avatars", "bucket", "conn", "loop", "rt", "runtime")
+    __slots__ = (
+        "avatars",
+        "bucket",
+        "conn",
+        "loop",
+        "max_bytes",
+        "room",
+        "rt",
+        "runtime",
+        "update_sizes",
+        "version",
+    )
 
     def __init__(
-        self, rt: Realtime, runtime: RoomRuntime, conn: Connection, slots: tuple[int, ...]
+        self,
+        rt: Realtime,
+        runtime: RoomRuntime,
+        conn: Connection,
+        slots: tuple[int, ...],
+        version: int,
     ) -> None:
         self.rt = rt
         self.runtime = runtime
+        self.room = runtime.room
         self.conn = conn
+        self.version = version
         self.loop = asyncio.get_running_loop()
         s = rt.settings
+        self.max_bytes = s.max_frame_bytes
         self.bucket = TokenBucket(s.rate_per_s, s.rate_burst, self.loop.time())
-        room = runtime.room
-        self.avatars = {slot: room.seats[slot].avatar_id for slot in slots}
+        self.avatars = {slot: self.room.seats[slot].avatar_id for slot in slots}
+        self.update_sizes = rt.metrics.update_bytes
 
-    async def on_binary(self, data: bytes) -> bool:
-        """Handle one binary message; True when the caller should yield (it was dropped)."""
-        rt = self.runtime
+    def feed(self, data: bytes) -> None:
+        """Handle one binary message."""
+        rr = self.runtime
         n = len(data)
-        rt.m_in.inc(n)
-        if n > self.rt.settings.max_frame_bytes:
+        rr.n_in += n
+        if n > self.max_bytes:
             raise Refusal(CloseCode.MESSAGE_TOO_BIG, f"message of {n} bytes is over the limit")
         verdict = self.bucket.take(self.loop.time())
         if verdict is not Verdict.ACCEPT:
             if verdict is Verdict.CLOSE:
                 raise Refusal(CloseCode.RATE_LIMITED, "rate limited: too many messages")
-            rt.m_dropped.inc()
-            return True
-        try:
-            msg = decode(data)
-        except ProtocolError as e:
-            raise Refusal(e.code, e.message) from None
-        if isinstance(msg, StateUpdate):
+            rr.n_dropped += 1
+            return
+        if n and data[0] == 0x02:  # StateUpdate: the hot path, on the bytes
             try:
-                if rt.room.update(self.conn, msg.slot, msg.fields):
-                    rt.m_coalesced.inc()
+                slot, block = parse_state_update(data, self.version)
+                if self.room.update_block(self.conn, slot, block):
+                    rr.n_coalesced += 1
+            except ProtocolError as e:
+                raise Refusal(e.code, e.message) from None
             except RoomError as e:
                 raise Refusal(e.code, e.message) from None
-            self.rt.metrics.update_bytes.observe(n)
-            rt.changed()
-            self.rt.backplane.publish(
-                self.rt.node, rt.room.id, AvatarState(self.avatars[msg.slot], msg.fields)
-            )
-        elif isinstance(msg, SnapshotRequest):
-            rt.room.resync(self.conn)
-            await rt.catch_up(self.conn)
+            self.update_sizes.add(n)
+            rr.changed()
+            bp = self.rt.backplane
+            if bp.has_peers(self.rt.node, self.room.id):
+                msg = decode(data, self.version)
+                assert isinstance(msg, StateUpdate)
+                bp.publish(self.rt.node, self.room.id, AvatarState(self.avatars[slot], msg.fields))
+            return
+        try:
+            msg = decode(data, self.version)
+        except ProtocolError as e:
+            raise Refusal(e.code, e.message) from None
+        if isinstance(msg, SnapshotRequest):
+            self.room.resync(self.conn)
+            rr.catch_up(self.conn)
         elif isinstance(msg, Ping):
-            await self.conn.write([encode(Pong(msg.nonce))])
+            self.conn.send([encode(Pong(msg.nonce), self.version)])
         elif not isinstance(msg, Pong):
             raise Refusal(CloseCode.PROTOCOL_ERROR, f"{type(msg).__name__} is server-to-client")
-        return False
 
-    async def on_text(self, text: str) -> bool:
-        self.runtime.m_in.inc(len(text))
+    def on_text(self, text: str) -> None:
+        self.runtime.n_in += len(text)
         try:
-            msg = decode_control(text)
+            msg = decode_control(text, MAX_CONTROL_SIZE)
         except ProtocolError as e:
             raise Refusal(e.code, e.message) from None
         if isinstance(msg, ErrorMessage):
-            return False
+            return
         raise Refusal(CloseCode.PROTOCOL_ERROR, f"unexpected {type(msg).__name__} message")
 
 
@@ -278,6 +359,8 @@ class Realtime:
 
     def metrics_text(self) -> bytes:
         self.metrics.connections.set(len(self.connections))
+        for rr in self.rooms.values():
+            rr.sync_metrics()
         return self.metrics.text()
 
     def count_close(self, code: int) -> None:
@@ -360,12 +443,12 @@ class Realtime:
     async def join(self, conn: Connection, ticket: Ticket, hello_text: str | None) -> Session:
         """After accept: check the Hello, seat the avatars, send Roster and Snapshot."""
         try:
-            hello = decode_control(hello_text or "")
+            hello = decode_control(hello_text or "", MAX_CONTROL_SIZE)
         except ProtocolError as e:
             raise Refusal(e.code, e.message) from None
         if not isinstance(hello, Hello):
             raise Refusal(CloseCode.PROTOCOL_ERROR, "the first message must be a hello")
-        if hello.version != PROTOCOL_VERSION:
+        if hello.version not in SUPPORTED_VERSIONS:
             raise Refusal(CloseCode.VERSION_UNSUPPORTED, f"version {hello.version} not spoken")
         if hello.token and hello.token != ticket.token:
             raise Refusal(CloseCode.BAD_TOKEN, "hello token differs from the URL's token")
@@ -382,14 +465,16 @@ class Realtime:
             rr = self.rooms[ticket.room.id] = RoomRuntime(self, ticket.room, self._epoch % 127 + 1)
         try:
             slots, displaced = rr.room.join(
-                conn, [(a.id, tuple(sorted(a.assets.items()))) for a in ticket.avatars]
+                conn,
+                [(a.id, tuple(sorted(a.assets.items()))) for a in ticket.avatars],
+                hello.version,
             )
         except RoomError as e:
             self._maybe_drop(rr)
             raise Refusal(e.code, e.message) from None
         self.connections.add(conn)
         rr.m_members.set(len(rr.room.members))
-        session = Session(self, rr, conn, slots)
+        session = Session(self, rr, conn, slots, hello.version)
         for a in ticket.avatars:
             self.backplane.publish(
                 self.node, rr.room.id, AvatarJoined(a.id, tuple(sorted(a.assets.items())))
@@ -400,7 +485,7 @@ class Realtime:
             asyncio.get_running_loop().create_task(
                 old.close(CloseCode.POLICY_VIOLATION, "avatar taken over by a newer connection")
             )
-        await rr.catch_up(conn)
+        rr.catch_up(conn)
         rr.changed()
         return session
 
@@ -431,5 +516,5 @@ class Realtime:
         if ticket is not None and r.code == CloseCode.RATE_LIMITED:
             self.penalties.add(ticket.token, time.monotonic())
         if not conn.closed and conn.writable():
-            await conn.write([encode_control(ErrorMessage(int(r.code), r.reason))])
+            await conn.send_wait([encode_control(ErrorMessage(int(r.code), r.reason))])
         await conn.close(int(r.code), r.reason, hard=joined)

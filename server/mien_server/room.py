@@ -1,17 +1,26 @@
 """One room's state machine, with no I/O: who is in the room (members are connections,
 seats are avatars in slots), the latest state of every avatar, the changes coalesced since
 the last frame, and the per-member decisions that make "latest state wins" hold. The
-realtime shell feeds it events (join, leave, update, resync) and calls ``flush`` once per
-tick; ``flush`` encodes ONE RoomFrame that every up-to-date member receives as is.
+realtime shell feeds it events (join, leave, update, resync) and calls ``flush`` when a
+frame is due; ``flush`` encodes ONE RoomFrame that every up-to-date member receives as is.
+
+State travels as field blocks (``mien_protocol.blocks``: the wire bytes of a mask and its
+payload): an update is merged per field on the bytes and copied into the frame, never
+decoded to floats and re-encoded.
 
 Invariants:
-- ``view`` and ``state`` are the room as of frame (epoch, seq): what a Snapshot carries.
-  ``seats``, ``_joined``, ``_left`` and ``pending`` are what the next frame will change.
+- ``view`` and the state log are the room as of frame (epoch, seq): what a Snapshot
+  carries. ``seats``, ``_joined``, ``_left`` and ``pending`` are what later frames change.
 - A slot freed by a leave is not reused until that leave has been flushed, so a frame
   never carries a leave and a join for the same slot.
+- Presence (joins, leaves) goes out together with a new Roster, at most once per
+  ``presence_interval`` (a burst of joins costs each member one Roster, not one per join),
+  and every member gets that Roster before the frame that carries the presence.
 - Memory per member is O(its driven slots) plus two flags: a member that cannot take the
   current frame is marked ``behind`` and later gets one Snapshot (the newest state of each
   avatar), never a backlog of frames.
+- A member speaking protocol v1 keeps the room within v1's slots (0..126, the slots whose
+  bytes v1 and v2 share), so one encoding serves every member.
 """
 
 from __future__ import annotations
@@ -19,21 +28,17 @@ from __future__ import annotations
 from collections.abc import Hashable, Iterable
 from dataclasses import dataclass, field
 
-from mien_protocol.codec import PROTOCOL_VERSION, encode, encode_control, encode_room_frame
+from mien_protocol import blocks
+from mien_protocol.codec import PROTOCOL_VERSION, encode_control
 from mien_protocol.errors import CloseCode
-from mien_protocol.messages import (
-    DEFAULT_FIELDS,
-    MAX_SLOTS,
-    AvatarEntry,
-    Fields,
-    Join,
-    Member,
-    Roster,
-    Snapshot,
-)
+from mien_protocol.messages import MAX_SLOTS_V2, Fields, Join, Member, Roster
 from mien_protocol.sequence import next_seq
+from mien_protocol.wire import Reader, read_fields
 
 Payload = bytes | str  # a binary message, or a JSON control message (text frame)
+
+V1_SLOTS = 127  # slots 0..126: the ones v1 and v2 write alike (SPEC.md 2)
+_FOLD_AT = 64  # state log length at which it is folded into one block
 
 
 class RoomError(Exception):
@@ -74,17 +79,39 @@ class MemberState:
     driven: set[int] = field(default_factory=set)
     behind: bool = True  # True until its first Snapshot: it has no base to apply frames to
     roster_seen: int = -1  # roster version it last received
+    version: int = PROTOCOL_VERSION  # the protocol version its Hello chose
 
 
 @dataclass(frozen=True, slots=True)
 class Flush:
-    """One tick's frame: its bytes (the same for every member) and what went into it."""
+    """One frame: its bytes (the same for every member) and what went into it."""
 
     seq: int
     frame: bytes
     updates: int  # avatar entries in the frame
     joins: int
     leaves: int
+
+
+def fold(log: list[bytes]) -> bytes:
+    """The state a list of blocks adds up to (oldest first; the first one is full): per
+    field the newest block that carries it. Reads only the blocks that contribute."""
+    newest = log[-1]
+    need = 0x7D & ~blocks.presence(newest[0])
+    if not need:
+        return newest
+    p = blocks.parts(newest)
+    for b in reversed(log[:-1]):
+        have = blocks.presence(b[0]) & need
+        if have:
+            bp = blocks.parts(b)
+            for i, bit in enumerate((1, 4, 8, 16, 32, 64)):
+                if have & bit:
+                    p[i] = bp[i]
+            need &= ~have
+            if not need:
+                break
+    return blocks.join(p)
 
 
 class Room:
@@ -95,32 +122,51 @@ class Room:
         *,
         library_version: str = "",
         max_members: int = 255,
-        max_seats: int = MAX_SLOTS,
+        max_seats: int = MAX_SLOTS_V2,
+        presence_interval: float = 0.0,
     ) -> None:
         self.id = room_id
         self.epoch = epoch
         self.seq = 0  # seq of the last frame; a Snapshot before any frame says seq 0
         self.library_version = library_version
         self.max_members = max_members
-        self.max_seats = min(max_seats, MAX_SLOTS)
+        self.max_seats = min(max_seats, MAX_SLOTS_V2)
+        self.presence_interval = presence_interval
         self.members: dict[Hashable, MemberState] = {}
         self.seats: dict[int, Seat] = {}  # live: includes pending joins, excludes leaves
         self.driver: dict[int, Hashable] = {}  # slot -> member driving it
         self.by_avatar: dict[str, int] = {}
         self.view: dict[int, str] = {}  # slot -> avatar id, as of frame seq
-        self.state: dict[int, Fields] = {}  # slot -> full state, as of frame seq
-        self.pending: dict[int, Fields] = {}  # slot -> fields changed since frame seq
+        self._log: dict[int, list[bytes]] = {}  # slot -> state blocks, as of frame seq
+        self.pending: dict[int, bytes] = {}  # slot -> block of fields changed since then
         self._joined: set[int] = set()
         self._left: set[int] = set()
         self.roster_version = 0
+        self._published = 0  # roster version the members are being sent
+        self._published_at = -1e18
         self.behind = 0  # members marked behind (they need a Snapshot)
+        self.v1_members = 0
         self._snapshot: bytes | None = None
-        self._rosters: dict[tuple[int, ...], str] = {}
+        self._roster_base: dict[int, str] = {}  # protocol version -> roster, driven = []
 
     # -- membership ----------------------------------------------------------------------
 
+    def _free(self, n: int) -> list[int]:
+        limit = V1_SLOTS if self.v1_members else self.max_seats
+        out: list[int] = []
+        if n:
+            for s in range(limit):
+                if s not in self.seats and s not in self.view:
+                    out.append(s)
+                    if len(out) == n:
+                        break
+        return out
+
     def join(
-        self, key: Hashable, avatars: Iterable[tuple[str, tuple[tuple[str, str], ...]]]
+        self,
+        key: Hashable,
+        avatars: Iterable[tuple[str, tuple[tuple[str, str], ...]]],
+        version: int = PROTOCOL_VERSION,
     ) -> tuple[tuple[int, ...], list[Hashable]]:
         """Seat ``avatars`` ((avatar id, assets) pairs) for the new member ``key``; an
         avatar already seated is taken over (same slot, no presence change). Returns the
@@ -131,11 +177,18 @@ class Room:
             raise RoomError("member joined twice")
         if len(self.members) >= self.max_members:
             raise RoomFull(f"room {self.id} has its {self.max_members} members")
+        if version < 2 and any(s >= V1_SLOTS for s in (*self.seats, *self.view)):
+            raise RoomFull(f"room {self.id} holds more avatars than protocol v1 can address")
         new = [a for a, _ in wanted if a not in self.by_avatar]
-        free = [s for s in range(self.max_seats) if s not in self.seats and s not in self.view]
+        if version < 2:
+            self.v1_members += 1
+        free = self._free(len(new))
         if len(new) > len(free):
-            raise RoomFull(f"room {self.id} has no free slot (at most {self.max_seats} avatars)")
-        member = MemberState()
+            if version < 2:
+                self.v1_members -= 1
+            limit = V1_SLOTS if self.v1_members or version < 2 else self.max_seats
+            raise RoomFull(f"room {self.id} has no free slot (at most {limit} avatars)")
+        member = MemberState(version=version)
         self.members[key] = member
         self.behind += 1
         displaced: list[Hashable] = []
@@ -158,12 +211,14 @@ class Room:
         return tuple(sorted(member.driven)), displaced
 
     def leave(self, key: Hashable) -> None:
-        """``key`` is gone: its avatars leave in the next frame."""
+        """``key`` is gone: its avatars leave in a later frame."""
         member = self.members.pop(key, None)
         if member is None:
             return
         if member.behind:
             self.behind -= 1
+        if member.version < 2:
+            self.v1_members -= 1
         for slot in member.driven:
             self._unseat(slot)
         if member.driven:
@@ -185,7 +240,7 @@ class Room:
         """Seat an avatar whose driver is on another node; None when no slot is free."""
         slot = self.by_avatar.get(avatar_id)
         if slot is None:
-            free = [s for s in range(self.max_seats) if s not in self.seats and s not in self.view]
+            free = self._free(1)
             if not free:
                 return None
             slot = free[0]
@@ -206,80 +261,147 @@ class Room:
         slot = self.by_avatar.get(avatar_id)
         if slot is None or slot in self.driver:
             return False
-        old = self.pending.get(slot)
-        self.pending[slot] = fields if old is None else old.merge(fields)
-        return old is not None
+        return self._merge(slot, blocks.block_of(fields))
 
     def _roster_changed(self) -> None:
         self.roster_version += 1
-        self._rosters.clear()
+        self._roster_base.clear()
 
     # -- state -----------------------------------------------------------------------------
 
     def update(self, key: Hashable, slot: int, fields: Fields) -> bool:
-        """Apply a member's StateUpdate to the next frame: latest value wins per field.
-        Returns True when it coalesced with an earlier update of the same tick. Raises
-        NotDriven (and applies nothing) when ``key`` does not drive ``slot``."""
+        """``update_block`` for decoded fields."""
+        return self.update_block(key, slot, blocks.block_of(fields))
+
+    def update_block(self, key: Hashable, slot: int, block: bytes) -> bool:
+        """Apply a member's StateUpdate (its field block) to the next frame: latest value
+        wins per field. Returns True when it coalesced with an earlier update not yet sent.
+        Raises NotDriven (and applies nothing) when ``key`` does not drive ``slot``."""
         if self.driver.get(slot) != key:
             raise NotDriven(f"slot {slot} is not driven by this connection")
-        old = self.pending.get(slot)
+        return self._merge(slot, block)
+
+    def _merge(self, slot: int, block: bytes) -> bool:
+        pending = self.pending
+        old = pending.get(slot)
         if old is None:
-            self.pending[slot] = fields
+            pending[slot] = block
             return False
-        self.pending[slot] = old.merge(fields)
+        pending[slot] = blocks.merge(old, block)
         return True
 
+    def state_of(self, slot: int) -> Fields:
+        """The full state of ``slot`` as of the last frame (DEFAULT_FIELDS if none)."""
+        block = self.state_block(slot)
+        return read_fields(Reader(block[1:]), block[0])
+
+    def state_block(self, slot: int) -> bytes:
+        log = self._log.get(slot)
+        if log is None:
+            return blocks.DEFAULT_BLOCK
+        if len(log) > 1:
+            log[:] = [fold(log)]
+        return log[0]
+
     def has_work(self) -> bool:
-        """Anything for the next tick: changes to send, or members waiting to catch up."""
+        """Anything for the next frame: changes to send, or members waiting to catch up."""
         return bool(self.pending or self._joined or self._left or self.behind)
 
-    def flush(self) -> Flush | None:
-        """Encode the next frame from what changed since the last one (None: nothing did)
-        and advance ``view``/``state``/``seq`` to it."""
-        if not (self.pending or self._joined or self._left):
+    def presence_due(self, now: float | None) -> bool:
+        """Whether a frame flushed at ``now`` would publish a new Roster and presence."""
+        return self.roster_version != self._published and (
+            now is None or now - self._published_at >= self.presence_interval
+        )
+
+    def flush(self, now: float | None = None) -> Flush | None:
+        """Encode the next frame from what changed since the last one (None: nothing to
+        send) and advance ``view``/state/``seq`` to it. Presence (and a new Roster) is
+        published when due at ``now`` (always when ``now`` is None); until then updates
+        for avatars not yet announced wait."""
+        publish = self.presence_due(now)
+        pending = self.pending
+        if publish:
+            self._published = self.roster_version
+            self._published_at = now if now is not None else 0.0
+            joins = [Join(s, self.seats[s].avatar_id) for s in sorted(self._joined)]
+            leaves = sorted(self._left)
+            ready = sorted(pending.items())
+            pending.clear()
+            for s in leaves:
+                del self.view[s]
+                self._log.pop(s, None)
+            for j in joins:
+                self.view[j.slot] = j.avatar_id
+            self._joined.clear()
+            self._left.clear()
+            section = blocks.presence_section(joins, leaves) if joins or leaves else b""
+        else:
+            if not pending:
+                return None
+            joins, leaves, section = [], [], b""
+            if self._joined:
+                view = self.view
+                ready = sorted((s, b) for s, b in pending.items() if s in view)
+                for s, _ in ready:
+                    del pending[s]
+                if not ready:
+                    return None
+            else:
+                ready = sorted(pending.items())
+                pending.clear()
+        if not ready and not section:
             return None
         seq = next_seq(self.seq)
-        joins = [Join(s, self.seats[s].avatar_id) for s in sorted(self._joined)]
-        leaves = sorted(self._left)
-        updates = [AvatarEntry(s, f) for s, f in sorted(self.pending.items()) if not f.is_empty()]
-        frame = encode_room_frame(self.epoch, seq, updates, joins, leaves)
-        for s in leaves:
-            del self.view[s]
-            self.state.pop(s, None)
-        for j in joins:
-            self.view[j.slot] = j.avatar_id
-        for e in updates:
-            self.state[e.slot] = self.state.get(e.slot, DEFAULT_FIELDS).merge(e.fields)
+        frame = blocks.encode_room_frame_blocks(self.epoch, seq, ready, section)
+        logs = self._log
+        default = blocks.DEFAULT_BLOCK
+        for s, b in ready:
+            log = logs.get(s)
+            if log is None:
+                logs[s] = [default, b]
+            else:
+                log.append(b)
+                if len(log) >= _FOLD_AT:
+                    log[:] = [fold(log)]
         self.seq = seq
-        self.pending.clear()
-        self._joined.clear()
-        self._left.clear()
         self._snapshot = None
-        return Flush(seq, frame, len(updates), len(joins), len(leaves))
+        return Flush(seq, frame, len(ready), len(joins), len(leaves))
 
     def snapshot(self) -> bytes:
         """The room as of frame (epoch, seq), encoded once per frame and shared."""
         if self._snapshot is None:
-            entries = tuple(
-                AvatarEntry(s, f) for s, f in sorted(self.state.items()) if f != DEFAULT_FIELDS
-            )
-            members = tuple(Join(s, a) for s, a in sorted(self.view.items()))
-            self._snapshot = encode(Snapshot(self.epoch, self.seq, entries, members))
+            entries = []
+            for s in sorted(self._log):
+                b = self.state_block(s)
+                if b != blocks.DEFAULT_BLOCK:
+                    entries.append((s, b))
+            members = [Join(s, a) for s, a in sorted(self.view.items())]
+            self._snapshot = blocks.encode_snapshot_blocks(self.epoch, self.seq, members, entries)
         return self._snapshot
 
     def roster(self, key: Hashable) -> str:
-        """The Roster for member ``key`` (members' assets, its driven slots), as JSON."""
-        driven = tuple(sorted(self.members[key].driven))
-        text = self._rosters.get(driven)
-        if text is None:
+        """The Roster for member ``key`` (members' assets, its driven slots), as JSON: one
+        encoding per roster version, with the member's driven slots spliced in."""
+        member = self.members[key]
+        base = self._roster_base.get(member.version)
+        if base is None:
             members = tuple(
                 Member(s.slot, s.avatar_id, s.assets) for _, s in sorted(self.seats.items())
             )
-            msg = Roster(PROTOCOL_VERSION, self.id, members, driven, self.library_version)
-            text = self._rosters[driven] = encode_control(msg)
-        return text
+            msg = Roster(member.version, self.id, members, (), self.library_version)
+            base = self._roster_base[member.version] = encode_control(msg)
+        if not member.driven:
+            return base
+        driven = ",".join(str(s) for s in sorted(member.driven))
+        # JSON strings cannot hold an unescaped quote, so this key occurs exactly once
+        return base.replace('"driven":[]', f'"driven":[{driven}]', 1)
 
     # -- delivery: latest state wins -------------------------------------------------------
+
+    def current_roster(self) -> int:
+        """A member whose ``roster_seen`` is at least this and that is not behind takes
+        the next frame as is (what ``deliver`` would decide, for the shell's fast loop)."""
+        return max(self._published, 0)
 
     def deliver(self, key: Hashable, flush: Flush | None, writable: bool) -> list[Payload]:
         """What to write to member ``key`` now: the shared frame when it is up to date; a
@@ -292,7 +414,7 @@ class Room:
                 self.behind += 1
             return []
         out: list[Payload] = []
-        if member.roster_seen != self.roster_version:
+        if member.roster_seen < self._published or member.roster_seen < 0:
             member.roster_seen = self.roster_version
             out.append(self.roster(key))
         if member.behind:

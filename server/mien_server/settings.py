@@ -26,7 +26,10 @@ class Settings(BaseSettings):
     allowed_origins: list[str] = Field(default_factory=list)
     public_url: str | None = None  # base URL for links; default http://host:port
 
-    tick_hz: float = 30.0
+    tick_hz: float = 30.0  # the rate clients sample state at (frames: the next three)
+    frame_delay_s: float = 0.010  # the most a change waits for others to share its frame
+    max_frame_hz: float = 75.0  # the most frames a room sends per second
+    presence_interval_s: float = 0.25  # joins/leaves (and Rosters) at most this often
     max_frame_bytes: int = 64 * 1024
     max_upload_bytes: int = 8 * 1024 * 1024
     max_pixels: int = 4096 * 4096

@@ -4,7 +4,13 @@ receive loop feeding ``Session``); ``Connection`` is the write side the rooms us
 one question latest-state-wins needs answered without blocking: can this socket take a
 frame right now? ``websocket_protocol`` builds the uvicorn protocol that exposes the
 transport for that (and sets TCP_USER_TIMEOUT and a bounded send buffer on the socket);
-``uvicorn_options`` is what ``mien serve`` passes to uvicorn."""
+``uvicorn_options`` is what ``mien serve`` passes to uvicorn.
+
+The hot path skips ASGI both ways: once a connection has joined, its small binary frames
+are unmasked in ``data_received`` and handed to the session synchronously (no queue, no
+task switch, no pause/resume of reading per message), and frames go out pre-framed with
+one ``transport.write``. Every other frame (text, control, fragmented, oversized) still
+goes, whole, through websockets' parser and uvicorn's ASGI queue."""
 
 from __future__ import annotations
 
@@ -17,7 +23,7 @@ from urllib.parse import parse_qs
 
 from starlette.types import Message, Receive, Scope, Send
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
-from websockets.protocol import OPEN
+from websockets.speedups import apply_mask
 
 from mien_protocol.errors import CloseCode
 
@@ -26,8 +32,8 @@ from .settings import Settings
 if TYPE_CHECKING:
     from .realtime import Realtime
 
-TRANSPORT_KEY = "mien.transport"  # scope["extensions"] keys set by websocket_protocol()
-WRITE_KEY = "mien.write_frame"
+PROTOCOL_KEY = "mien.protocol"  # scope["extensions"] key set by websocket_protocol()
+REFUSAL = "mien.refusal"  # an ASGI-queue event: the fast path refused the connection
 SEND_BUFFER_BYTES = 64 * 1024  # SO_SNDBUF per websocket (the kernel doubles it)
 # SO_RCVBUF per websocket: clients send small updates, and a flooder's read chunk (parsed
 # in one go by uvicorn, blocking the loop) stays a few milliseconds of work
@@ -47,21 +53,17 @@ class Refusal(Exception):
 
 class Connection:
     """One accepted websocket, as the rooms see it. ``writable`` is True when the
-    transport's buffer is empty: then a write completes without waiting, so the tick can
-    write to every member in one pass and skip (never queue for) the ones that are full."""
+    transport's buffer is empty: then a write completes without waiting, so a flush can
+    write to every member in one pass and skip (never queue for) the ones that are full.
+    ``send`` is synchronous on mien's protocol (pre-framed bytes straight to the
+    transport); on uvicorn's stock protocol it goes through an ASGI send task."""
 
-    __slots__ = ("_busy", "_fast", "_send", "address", "blocked_since", "closed", "transport")
+    __slots__ = ("_busy", "_send", "address", "blocked_since", "closed", "proto", "transport")
 
-    def __init__(
-        self,
-        send: Send,
-        transport: asyncio.WriteTransport | None,
-        address: str,
-        fast: Callable[[bytes], bool] | None = None,
-    ) -> None:
+    def __init__(self, send: Send, proto: Any, address: str) -> None:
         self._send = send
-        self.transport = transport
-        self._fast = fast  # writes a ready websocket frame; False once the socket is closing
+        self.proto = proto  # MienWebSocketProtocol, or None on uvicorn's stock protocol
+        self.transport: asyncio.WriteTransport | None = None if proto is None else proto.transport
         self.address = address
         self.closed = False
         self._busy = False  # only without a transport: a write task is in flight
@@ -75,18 +77,38 @@ class Connection:
     def writable(self) -> bool:
         if self.closed:
             return False
-        if self.transport is not None:
-            return self.transport.get_write_buffer_size() == 0 and not self.transport.is_closing()
+        t = self.transport
+        if t is not None:
+            return t.get_write_buffer_size() == 0 and not t.is_closing()
         return not self._busy
 
-    async def write(self, payloads: list[bytes | str]) -> int:
-        """Write whole messages; returns the payload bytes written."""
-        if self.transport is None:
+    def send(self, payloads: list[bytes | str]) -> int:
+        """Write whole messages (in order); returns the payload bytes written."""
+        t = self.transport
+        if t is None:
             self._busy = True
-            task = asyncio.create_task(self._write(payloads))
+            task = asyncio.get_running_loop().create_task(self._write(payloads))
             task.add_done_callback(self._done)
             return sum(len(p) for p in payloads)
-        return await self._write(payloads)
+        n = 0
+        for p in payloads:
+            if self.closed or t.is_closing() or self.proto.close_sent:
+                self.closed = True
+                break
+            t.write(frame(p))
+            n += len(p)
+        return n
+
+    async def send_wait(self, payloads: list[bytes | str]) -> int:
+        """``send``, but on the stock protocol it returns once the messages are out."""
+        if self.transport is None:
+            return await self._write(payloads)
+        return self.send(payloads)
+
+    def send_framed(self, framed: bytes) -> None:
+        """Write one message already framed by ``frame`` (the caller checked writable)."""
+        assert self.transport is not None
+        self.transport.write(framed)
 
     def _done(self, task: asyncio.Task[int]) -> None:
         self._busy = False
@@ -94,12 +116,6 @@ class Connection:
     async def _write(self, payloads: list[bytes | str]) -> int:
         n = 0
         for p in payloads:
-            if self._fast is not None and isinstance(p, bytes):
-                if not self._fast(binary_frame(p)):
-                    self.closed = True
-                    return n
-                n += len(p)
-                continue
             msg: Message = (
                 {"type": "websocket.send", "bytes": p}
                 if isinstance(p, bytes)
@@ -113,12 +129,24 @@ class Connection:
             n += len(p)
         return n
 
+    def install(self, sink: Callable[[bytes], None]) -> bool:
+        """Route this connection's binary messages to ``sink`` straight from the
+        protocol, once nothing earlier is still queued for the ASGI loop (so order holds).
+        False when that cannot be done now (stock protocol, or messages queued)."""
+        proto = self.proto
+        if proto is None or not proto.queue.empty():
+            return False
+        proto.sink = sink
+        return True
+
     async def close(self, code: int, reason: str, *, hard: bool = False) -> None:
         """Send a close frame. ``hard``: also close the socket once the frame is out,
         without waiting for the peer's reply (a flooder would keep us parsing meanwhile)."""
-        if self.closed:
+        if self.closed and (self.proto is None or self.proto.close_sent):
             return
         self.closed = True
+        if self.proto is not None:
+            self.proto.sink = None
         with contextlib.suppress(Exception):
             await self._send({"type": "websocket.close", "code": code, "reason": reason})
         if hard and self.transport is not None:
@@ -144,7 +172,7 @@ class WsEndpoint:
         client = scope.get("client")
         address = str(client[0]) if client else "?"
         ext = scope.get("extensions") or {}
-        conn = Connection(send, ext.get(TRANSPORT_KEY), address, ext.get(WRITE_KEY))
+        conn = Connection(send, ext.get(PROTOCOL_KEY), address)
         query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
         token = (query.get("token") or [""])[0]
         accepted = counted = joined = False
@@ -165,7 +193,7 @@ class WsEndpoint:
                 session = await rt.join(conn, ticket, hello)
                 joined = True
             try:
-                await self._loop(session, receive)
+                await self._loop(session, conn, receive)
             finally:
                 rt.leave(session)
         except (Refusal, TimeoutError) as exc:
@@ -185,22 +213,27 @@ class WsEndpoint:
             if counted:
                 rt.release(address)
 
-    async def _loop(self, session: Any, receive: Receive) -> None:
+    async def _loop(self, session: Any, conn: Connection, receive: Receive) -> None:
         burst = 0
+        fast = False
         while True:
+            if not fast:
+                fast = conn.install(session.feed)
             msg = await receive()
             kind = msg["type"]
+            if kind == REFUSAL:
+                raise msg["refusal"]
             if kind != "websocket.receive":
                 return
             data = msg.get("bytes")
             if data is not None:
-                yielded = await session.on_binary(data)
+                session.feed(data)
             else:
-                yielded = await session.on_text(msg.get("text") or "")
+                session.on_text(msg.get("text") or "")
             burst += 1
             # A queue of already-parsed messages is read without suspending: yield now
             # and then so one busy client cannot hold the event loop (and others' p99).
-            if yielded or burst >= 32:
+            if burst >= 32:
                 burst = 0
                 await asyncio.sleep(0)
 
@@ -233,25 +266,35 @@ async def _deny(send: Send, status: int, reason: str) -> None:
 
 
 class _LastFrame:
-    """One-entry cache: a tick writes the same payload object to every member in a row."""
+    """One-entry cache: a flush writes the same payload object to every member in a row."""
 
-    payload: bytes = b""
+    payload: bytes | str = b""
     framed: bytes = b"\x82\x00"
 
 
-def binary_frame(payload: bytes) -> bytes:
-    """``payload`` as one unmasked, unfragmented websocket binary frame (RFC 6455 5.2)."""
+def frame(payload: bytes | str) -> bytes:
+    """``payload`` as one unmasked, unfragmented websocket frame (RFC 6455 5.2): binary
+    for bytes, text for str."""
     if payload is _LastFrame.payload:
         return _LastFrame.framed
-    n = len(payload)
-    if n < 126:
-        head = bytes((0x82, n))
-    elif n < 65536:
-        head = bytes((0x82, 126)) + n.to_bytes(2, "big")
+    if isinstance(payload, str):
+        data, op = payload.encode(), 0x81
     else:
-        head = bytes((0x82, 127)) + n.to_bytes(8, "big")
-    _LastFrame.payload, _LastFrame.framed = payload, head + payload
+        data, op = payload, 0x82
+    n = len(data)
+    if n < 126:
+        head = bytes((op, n))
+    elif n < 65536:
+        head = bytes((op, 126)) + n.to_bytes(2, "big")
+    else:
+        head = bytes((op, 127)) + n.to_bytes(8, "big")
+    _LastFrame.payload, _LastFrame.framed = payload, head + data
     return _LastFrame.framed
+
+
+def binary_frame(payload: bytes) -> bytes:
+    """``payload`` as one websocket binary frame (see ``frame``)."""
+    return frame(payload)
 
 
 def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
@@ -259,8 +302,14 @@ def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
     tick can ask "is this socket full?"), TCP_USER_TIMEOUT and SO_SNDBUF on the socket,
     and an abort (not a graceful close that waits on a full buffer) on pong timeout."""
     user_timeout_ms = int(settings.send_timeout_s * 1000)
+    max_size = settings.max_frame_bytes
 
     class MienWebSocketProtocol(WebSocketsSansIOProtocol):
+        sink: Callable[[bytes], None] | None = None  # the joined session's feed
+        _rx = b""  # an incomplete frame, kept until the rest arrives
+        _frag = False  # a fragmented message is in progress (websockets assembles it)
+        _after_close = 0
+
         def connection_made(self, transport: asyncio.BaseTransport) -> None:
             super().connection_made(transport)
             sock = transport.get_extra_info("socket")
@@ -279,26 +328,81 @@ def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
             super().handle_connect(event)
             scope = getattr(self, "scope", None)
             if scope is not None:
-                scope["extensions"][TRANSPORT_KEY] = self.transport
-                scope["extensions"][WRITE_KEY] = self.write_frame
-
-        def write_frame(self, framed: bytes) -> bool:
-            """Write an already framed server message (see ``binary_frame``): the frame a
-            tick sends is framed once and the same bytes go to every member's socket."""
-            if self.close_sent or self.transport.is_closing() or self.conn.state is not OPEN:
-                return False
-            self.transport.write(framed)
-            return True
+                scope["extensions"][PROTOCOL_KEY] = self
 
         def data_received(self, data: bytes) -> None:
-            # After our close frame the peer has nothing useful to say: if it keeps
-            # sending (a flooder ignoring the close), stop parsing and drop it.
             if self.close_sent:
-                self.after_close = getattr(self, "after_close", 0) + len(data)
-                if self.after_close > AFTER_CLOSE_BYTES:
+                # After our close frame the peer has nothing useful to say: if it keeps
+                # sending (a flooder ignoring the close), stop parsing and drop it.
+                self._after_close += len(data)
+                if self._after_close > AFTER_CLOSE_BYTES:
                     self.transport.abort()
                     return
-            super().data_received(data)
+                super().data_received(data)
+                return
+            if self.sink is None and not self._rx:
+                super().data_received(data)
+                return
+            self._parse(self._rx + data if self._rx else data)
+
+        def _parse(self, buf: bytes) -> None:
+            """Hand small masked binary frames to the sink; every other frame, whole, to
+            websockets' parser (so its parser always stands at a frame boundary)."""
+            n = len(buf)
+            pos = 0
+            while n - pos >= 2:
+                b0 = buf[pos]
+                b1 = buf[pos + 1]
+                size = b1 & 0x7F
+                sink = self.sink
+                if b0 == 0x82 and size < 126 and b1 & 0x80 and sink is not None:
+                    end = pos + 6 + size
+                    if end > n:
+                        break
+                    payload = apply_mask(buf[pos + 6 : end], buf[pos + 2 : pos + 6])
+                    pos = end
+                    try:
+                        sink(payload)
+                    except Refusal as r:
+                        self._refuse(r)
+                        return
+                    continue
+                head = 2 + (2 if size == 126 else 8 if size == 127 else 0) + (4 if b1 & 0x80 else 0)
+                if n - pos < head:
+                    break
+                if size == 126:
+                    size = int.from_bytes(buf[pos + 2 : pos + 4], "big")
+                elif size == 127:
+                    size = int.from_bytes(buf[pos + 2 : pos + 10], "big")
+                end = pos + head + size
+                if size > max_size:
+                    # too big: websockets fails it at the header (close 1009)
+                    self.sink = None
+                    self._rx = b""
+                    super().data_received(buf[pos:])
+                    return
+                if end > n:
+                    break
+                op = b0 & 0x0F
+                if op in (0x1, 0x2) and not b0 & 0x80:
+                    self._frag = True
+                    self.sink = None  # a fragmented message: websockets assembles it
+                elif op == 0x0 and b0 & 0x80:
+                    self._frag = False
+                super().data_received(buf[pos:end])
+                pos = end
+                if self.close_sent or self.transport.is_closing():
+                    self._rx = b""
+                    return
+            self._rx = buf[pos:] if pos < n else b""
+
+        def _refuse(self, r: Refusal) -> None:
+            """The session refused a message: stop parsing and let the ASGI task close."""
+            self.sink = None
+            self._rx = b""
+            event: Any = {"type": REFUSAL, "refusal": r}
+            self.queue.put_nowait(event)
+            self.transport.pause_reading()
 
         def keepalive_timeout(self) -> None:
             super().keepalive_timeout()

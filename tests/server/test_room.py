@@ -33,7 +33,7 @@ def test_updates_of_a_tick_coalesce_per_field_latest_wins() -> None:
     assert [e.slot for e in msg.updates] == [0, 1]
     assert msg.updates[0].fields == Fields(eyes=(1.0, 1.0), gaze=(-1.0, 0.0))
     assert room.flush() is None  # nothing changed since
-    assert room.state[0] == DEFAULT_FIELDS.merge(msg.updates[0].fields)
+    assert room.state_of(0) == DEFAULT_FIELDS.merge(msg.updates[0].fields)
 
 
 def test_only_the_driver_may_update() -> None:
@@ -129,11 +129,64 @@ def test_capacity() -> None:
     room.join("y", [])
     with pytest.raises(RoomFull):
         room.join("z", [])
-    big = Room("r", 1)
+    big = Room("r", 1, max_seats=MAX_SLOTS)
     big.join("all", [(f"a{i}", ()) for i in range(MAX_SLOTS)])
     with pytest.raises(RoomFull):
         big.join("one-more", [("extra", ())])
     assert "one-more" not in big.members
+
+
+def test_a_v2_room_passes_128_avatars_a_v1_member_keeps_it_within_v1_slots() -> None:
+    room = Room("r", 1)
+    room.join("all", [(f"a{i}", ()) for i in range(300)])
+    msg = frame(room)
+    assert len(msg.joins) == 300 and msg.joins[-1].slot == 299
+    with pytest.raises(RoomFull, match="protocol v1"):
+        room.join("old-client", [], version=1)
+    small = Room("r", 1)
+    small.join("old-client", [], version=1)
+    with pytest.raises(RoomFull, match="at most 127"):
+        small.join("many", [(f"a{i}", ()) for i in range(128)])
+    small.join("many", [(f"a{i}", ()) for i in range(127)])
+    assert max(small.seats) == 126
+    small.leave("old-client")
+    small.join("more", [("x", ())])  # no v1 member left: slot 127 and up are usable
+    assert 127 in small.seats
+
+
+def test_presence_is_published_with_the_roster_at_most_once_per_interval() -> None:
+    room = Room("r", 1, presence_interval=0.5)
+    room.join("alice", [("a", ())])
+    room.deliver("alice", None, True)
+    f = room.flush(now=10.0)  # the first change after a quiet spell goes out at once
+    assert f is not None and f.joins == 1
+    assert room.deliver("alice", f, True) == [f.frame]  # her roster already had it
+    room.update("alice", 0, Fields(gaze=(0.5, 0.0)))
+    room.join("bob", [("b", ())])
+    room.update("bob", 1, Fields(gaze=(0.1, 0.0)))
+    f = room.flush(now=10.1)  # too soon: alice's update goes, bob waits unannounced
+    assert f is not None and (f.joins, f.updates) == (0, 1)
+    assert room.deliver("alice", f, True) == [f.frame]  # no roster yet
+    room.join("carol", [("c", ())])
+    f = room.flush(now=10.6)
+    assert f is not None and (f.joins, f.updates) == (2, 1)
+    roster, data = room.deliver("alice", f, True)
+    assert isinstance(roster, str) and '"driven":[0]' in roster and data is f.frame
+    msg = decode(f.frame)
+    assert isinstance(msg, RoomFrame) and [j.avatar_id for j in msg.joins] == ["b", "c"]
+
+
+def test_state_log_folds_to_the_latest_value_per_field() -> None:
+    room = Room("r", 1)
+    room.join("alice", [("a", ())])
+    room.update("alice", 0, Fields(expressions=((4, 1.0),), wrinkle=128 / 255))
+    frame(room)
+    for i in range(200):
+        room.update("alice", 0, Fields(gaze=(i / 200, 0.0), head=(float(i % 90), 0.0, 0.0)))
+        frame(room)
+    state = room.state_of(0)
+    assert state.expressions == ((4, 1.0),) and state.wrinkle == 128 / 255
+    assert state.head == (float(199 % 90), 0.0, 0.0) and state.is_full()
 
 
 def test_remote_avatars_join_update_and_leave() -> None:
