@@ -155,12 +155,12 @@ export class RoomView {
     for (const slot of res.joined) this.seat(slot);
     for (const slot of res.updated) this.retarget(slot, res.reset);
     if (res.joined.length || res.left.length) this.controls.refreshMembers();
-    if (res.reset) this.resendIfFresh();
+    this.resendIfFresh(); // our own seat may come in the Snapshot or in a later join
     for (const w of this.watchers) w.received(msg, now);
   }
 
   /** A new connection knows nothing of our target (a restarted server, another slot):
-   * once both its Roster and its Snapshot are in, send all of it again. */
+   * once its Roster, its Snapshot and our own seat are in, send all of it again. */
   resendIfFresh() {
     const own = this.ownSlot();
     if (!this.fresh || !this.state.synced || own === null) return;

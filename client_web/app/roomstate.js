@@ -27,6 +27,7 @@ export class RoomState {
     this.seq = -1;
     this.synced = false;
     this.awaitingSnapshot = false;
+    this.snapshots = 0; // Snapshots applied so far
   }
 
   /** A fresh connection: nothing is known until its Roster and Snapshot. */
@@ -69,6 +70,7 @@ export class RoomState {
       this.seq = msg.seq;
       this.synced = true;
       this.awaitingSnapshot = false;
+      this.snapshots += 1;
       out.reset = true;
       return out;
     }

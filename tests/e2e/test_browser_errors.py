@@ -159,6 +159,7 @@ def test_lost_server_reconnects_and_resyncs(
     while not b_sees_surprise():
         assert time.monotonic() < deadline, "B never saw A's surprise"
         time.sleep(0.05)
+    snapshots = b.evaluate("mienTest.view().state.snapshots")
     server.stop()
     message_is(a, LOST)
     message_is(b, LOST)
@@ -174,6 +175,8 @@ def test_lost_server_reconnects_and_resyncs(
     print(f"\nreconnected {time.monotonic() - began:.1f} s after the server answered again")
     wait_members(a, 2)
     wait_members(b, 2)
+    # What B knows now comes from the restarted server, not from before the outage.
+    b.wait_for_function(f"mienTest.view().state.snapshots > {snapshots}", timeout=10_000)
     deadline = time.monotonic() + 10
     while not b_sees_surprise():
         assert time.monotonic() < deadline, "after the restart B never saw A's surprise again"
