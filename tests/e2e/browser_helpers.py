@@ -194,10 +194,15 @@ def copy_bundle(src: Path, dst: Path) -> Path:
     return dst
 
 
-def open_room_page(browser: Any, url: str, face: dict[str, Any] | None = None) -> Any:
+def open_room_page(
+    browser: Any,
+    url: str,
+    face: dict[str, Any] | None = None,
+    viewport: tuple[int, int] = (1280, 800),
+) -> Any:
     """A page in a fresh browser context (its own localStorage) at ``url``; ``face`` (an
     avatar as the REST API created it) is saved there as this browser's chosen face."""
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    context = browser.new_context(viewport={"width": viewport[0], "height": viewport[1]})
     if face is not None:
         saved = {"id": face["id"], "name": face["name"], "owner_token": face["owner_token"]}
         context.add_init_script(

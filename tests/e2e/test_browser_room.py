@@ -73,8 +73,9 @@ def browser() -> Iterator[Any]:
 @pytest.fixture(scope="module")
 def room_pages(server: Any, faces: dict[str, Any], browser: Any) -> Iterator[tuple[Any, Any]]:
     link = room_link(server.url, create_room(server.url, "two pages"))
-    a = open_room_page(browser, link, faces["a"])
-    b = open_room_page(browser, link, faces["b"])
+    # Small windows: SwiftShader draws every pixel on the CPU, which two pages share.
+    a = open_room_page(browser, link, faces["a"], viewport=(960, 640))
+    b = open_room_page(browser, link, faces["b"], viewport=(960, 640))
     wait_members(a, 2)
     wait_members(b, 2)
     yield a, b
@@ -107,24 +108,17 @@ def wait_fields(page: Any, avatar_id: str, pred: Any, timeout_s: float = 5.0) ->
         time.sleep(0.02)
 
 
-def frame_interval_s(page: Any) -> float:
-    n0 = page.evaluate("mienTest.view().stage.frames")
-    time.sleep(1.0)
-    n1 = page.evaluate("mienTest.view().stage.frames")
-    return 1.0 / max(1, n1 - n0)
-
-
 def test_happy_on_a_shows_on_b_within_a_tick_and_a_frame(
     room_pages: tuple[Any, Any], faces: dict[str, Any], server: Any, tmp_path: Path
 ) -> None:
     a, b = room_pages
     a_id = faces["a"]["id"]
-    frame_s = frame_interval_s(b)
     slot = slot_of(b, a_id)
     size = int(b.evaluate("mienTest.tileSize()"))
     time.sleep(0.5)
     neutral_px = decode_pixels(b.evaluate(f"mienTest.tilePixels({slot})"), size)
     trials = []
+    frames0, t0 = b.evaluate("mienTest.view().stage.frames"), time.monotonic()
     for _ in range(TRIALS):
         a.click("[data-expression=neutral]")
         wait_fields(b, a_id, lambda f: f["expressions"] == [])
@@ -138,6 +132,8 @@ def test_happy_on_a_shows_on_b_within_a_tick_and_a_frame(
         assert seen["drawn"] >= seen["received"] >= clicked
         assert seen["weight"] > 0
         trials.append(((seen["received"] - clicked) / 1000, (seen["drawn"] - clicked) / 1000))
+    # B's frame interval while the trials ran (it varies with the load on the machine).
+    frame_s = (time.monotonic() - t0) / max(1, b.evaluate("mienTest.view().stage.frames") - frames0)
     to_frame = sorted(t[0] for t in trials)
     to_drawn = sorted(t[1] for t in trials)
     budget = 1 / TICK_HZ + frame_s
