@@ -13,7 +13,12 @@ from collections.abc import Sequence
 from mien_face.errors import FaceError
 
 # Modules with a ``register(subparsers)`` function, in help order.
-PLUGINS = ("mien_face.commands", "mien_server.commands", "mien_client.commands")
+PLUGINS = (
+    "mien_face.commands",
+    "mien_server.commands",
+    "mien_client.commands",
+    "mien_client.loadtest.commands",
+)
 
 
 class CommandError(Exception):

@@ -1,0 +1,80 @@
+"""``mien loadtest``: the command line of the load test (registered by the ``mien`` CLI
+through its PLUGINS list)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from mien_client.loadtest import report
+from mien_client.loadtest.runner import LIMITS, SCRIPTS, LoadTestError, Options, run
+from mien_client.loadtest.wire import TARGETS
+
+
+def cmd_loadtest(args: argparse.Namespace) -> int:
+    opts = Options(
+        rooms=args.rooms,
+        avatars=args.avatars,
+        clients=args.clients,
+        script=args.script,
+        duration=args.duration,
+        server=args.server,
+        spawn=args.spawn,
+        target=args.target,
+        tick_hz=args.tick_hz,
+        processes=args.processes,
+        progress=not args.quiet,
+    )
+    try:
+        doc = run(opts)
+    except LoadTestError as e:
+        from mien_face.cli import CommandError
+
+        raise CommandError(str(e)) from None
+    args.out.write_text(json.dumps(doc, indent=1) + "\n")
+    if args.plot is not None:
+        report.plot(doc, None, args.plot)
+    lat = doc["latency_ms"]
+    cpu = doc["server_cpu_us_per_delivered"]
+    print(
+        f"{doc['rooms']} x {doc['avatars_per_room']} avatars, {doc['receivers']} receivers, "
+        f"{opts.script}: {doc['ws_bytes_per_avatar_per_receiver']:.1f} B/s per avatar per "
+        f"receiver (ws), {doc['tcp_bytes_per_avatar_per_receiver']:.1f} (tcp); "
+        f"{doc['delivered_updates_per_s']:,.0f} updates/s delivered; "
+        f"{'n/a' if cpu is None else f'{cpu:.3f}'} us server CPU each; latency p50 "
+        f"{lat['p50']:.1f} ms p99 {lat['p99']:.1f} ms; errors {sum(doc['errors'].values())}"
+    )
+    print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
+    return 0
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "loadtest",
+        help="load a server on this machine with bots and measure it",
+        description="Drive a mien server on 127.0.0.1 (or one started for the run) with "
+        "bots spread over several processes; write the figures to a JSON file. "
+        f"Bounded: at most {LIMITS['rooms']} rooms, {LIMITS['avatars']} avatars per room, "
+        f"{LIMITS['clients']} clients, {LIMITS['duration']:g} s.",
+    )
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--server", help="server URL on this machine, e.g. http://127.0.0.1:8000")
+    where.add_argument(
+        "--spawn", action="store_true", help="start mien serve on a free port, temporary data"
+    )
+    p.add_argument("--rooms", type=int, default=1, help="rooms (default 1)")
+    p.add_argument("--avatars", type=int, default=10, help="avatars per room (default 10)")
+    p.add_argument(
+        "--clients", type=int, default=None, help="connections per room (default: one per avatar)"
+    )
+    p.add_argument("--script", choices=SCRIPTS, default="meeting", help="what the avatars do")
+    p.add_argument("--duration", type=float, default=10.0, help="seconds of scripts (default 10)")
+    p.add_argument("--out", type=Path, required=True, help="the result JSON file")
+    p.add_argument("--plot", type=Path, default=None, help="also draw a summary PNG")
+    p.add_argument("--target", choices=TARGETS, default="mien", help=argparse.SUPPRESS)
+    p.add_argument("--tick-hz", type=float, default=30.0, help="script tick rate (default 30)")
+    p.add_argument("--processes", type=int, default=None, help="bot processes (default: by size)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_loadtest)

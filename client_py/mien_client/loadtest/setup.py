@@ -1,0 +1,113 @@
+"""Rooms, avatars and join tokens for a load test. With ``--spawn`` the store of the
+server about to be started is seeded directly (one fitted synthetic face, stored under as
+many avatar ids as needed: a REST upload costs ~150 ms an avatar, this ~5 ms) and join
+tokens are signed with the secret the server is given; with ``--server`` everything goes
+through the REST API (room key, bundle uploads, join tokens)."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+from mien_client.bot import synthetic_photo
+from mien_client.rest import Api, Credentials
+
+
+@dataclass(frozen=True)
+class Room:
+    id: str
+    avatars: tuple[str, ...]
+    tokens: tuple[str, ...]  # per client: a join token covering that client's avatars
+
+
+def split(avatars: int, clients: int) -> list[list[int]]:
+    """Avatar indices per client: avatar i goes to client i mod clients."""
+    out: list[list[int]] = [[] for _ in range(clients)]
+    for i in range(avatars):
+        out[i % clients].append(i)
+    return out
+
+
+async def seed_store(
+    data_dir: Path, secret: str, rooms: int, avatars: int, clients: int, max_members: int
+) -> list[Room]:
+    """Seed the SQLite store in ``data_dir`` (the server is not running yet)."""
+    from mien_server import auth
+    from mien_server.routers import images
+    from mien_server.settings import Settings
+    from mien_server.store import Store
+
+    settings = Settings(data_dir=data_dir, secret=secret)
+    png, pupils, closed = synthetic_photo(0)
+    fitted = await asyncio.to_thread(
+        images.fit_photo,
+        png,
+        pupils,
+        nose=None,
+        extras={"eyes_closed": closed},
+        name="load",
+        max_pixels=settings.max_pixels,
+    )
+    store = Store(settings.db_url())
+    await store.open()
+    out: list[Room] = []
+    try:
+        for r in range(rooms):
+            room, _ = await store.create_room(f"load{r}", max_members)
+            ids: list[str] = []
+            for i in range(avatars):
+                rec, _ = await store.create_avatar(
+                    f"r{r}a{i}",
+                    fitted.files,
+                    uvset=fitted.uvset,
+                    meta=fitted.meta,
+                    texture_size=fitted.texture_size,
+                )
+                ids.append(rec.id)
+            tokens = tuple(
+                auth.sign(secret, "join", room.id, [ids[i] for i in part], ttl_s=3600.0)
+                for part in split(avatars, clients)
+            )
+            out.append(Room(room.id, tuple(ids), tokens))
+    finally:
+        await store.close()
+    return out
+
+
+async def via_rest(base_url: str, rooms: int, avatars: int, clients: int) -> list[Room]:
+    """Make rooms, avatars (bundle uploads of one synthetic face) and join tokens over
+    REST on a running server."""
+    from PIL import Image
+
+    from mien_face.bundle import make_bundle
+
+    png, pupils, closed = synthetic_photo(0)
+    bundle = make_bundle(
+        Image.open(io.BytesIO(png)).convert("RGB"),
+        list(pupils),
+        eyes_closed=Image.open(io.BytesIO(closed)).convert("RGB"),
+        name="load",
+    )
+    files = bundle.files()
+    out: list[Room] = []
+    async with Api(base_url) as api:
+        gate = asyncio.Semaphore(8)
+
+        async def one(name: str) -> Credentials:
+            async with gate:
+                return await api.create_avatar_from_files(files, name=name)
+
+        for r in range(rooms):
+            room = await api.create_room(f"load{r}", max_members=None)
+            creds = await asyncio.gather(*(one(f"r{r}a{i}") for i in range(avatars)))
+            tokens = []
+            for part in split(avatars, clients):
+                tokens.append(
+                    await api.join_token(
+                        room["id"], key=room["room_key"], avatars=[creds[i] for i in part]
+                    )
+                )
+            out.append(Room(room["id"], tuple(c.avatar_id for c in creds), tuple(tokens)))
+    return out

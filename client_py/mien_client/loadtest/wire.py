@@ -1,0 +1,223 @@
+"""What the load-test bots put on the wire and read back, per target: mien (protocol v2
+StateUpdates and RoomFrames), the naive FastAPI relay (one JSON text message per update)
+and the plain ``websockets`` broadcaster (a 13-byte binary state per update). Each target
+gets the same script events; ``Target.counts`` tells how many avatar updates a received
+message holds (from its header only), ``Target.probe`` reads a probe avatar's counter.
+
+A probe's counter k travels in its gaze: x = (k mod 255) - 127, y = (k div 255 mod 255) -
+127, in gaze codes (65025 values, minutes at 30 Hz)."""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from mien_protocol.codec import encode
+from mien_protocol.messages import Fields, StateUpdate
+from mien_protocol.quant import (
+    angle_code,
+    expression_codes,
+    eyelid_code,
+    gaze_code,
+    speed_code,
+    wrinkle_code,
+)
+
+COUNTER_RANGE = 255 * 255
+TARGETS = ("mien", "naive", "websockets")
+
+
+def counter_gaze(k: int) -> tuple[float, float]:
+    """The gaze that carries counter ``k`` (exact after quantisation)."""
+    k %= COUNTER_RANGE
+    return ((k % 255 - 127) / 127, (k // 255 - 127) / 127)
+
+
+def gaze_counter(x_code: int, y_code: int) -> int:
+    return (x_code + 127) + 255 * (y_code + 127)
+
+
+def client_frame(payload: bytes, text: bool = False) -> bytes:
+    """A client websocket frame with mask key 0 (so the payload goes out as is)."""
+    op = 0x81 if text else 0x82
+    n = len(payload)
+    if n < 126:
+        head = bytes((op, 0x80 | n))
+    elif n < 65536:
+        head = bytes((op, 0x80 | 126)) + n.to_bytes(2, "big")
+    else:
+        head = bytes((op, 0x80 | 127)) + n.to_bytes(8, "big")
+    return head + b"\0\0\0\0" + payload
+
+
+# -- mien ----------------------------------------------------------------------------------
+
+_MASK_SIZES: dict[int, int] = {}
+
+
+def _entry_size(data: bytes, pos: int, mask: int) -> int:
+    """The payload size of a field mask at ``pos`` (counted expressions read their count)."""
+    form = mask & 3
+    size = 0
+    size = 1 + 2 * data[pos] if form == 3 else 2 * form
+    return (
+        size
+        + (1 if mask & 4 else 0)
+        + (2 if mask & 8 else 0)
+        + (1 if mask & 16 else 0)
+        + (3 if mask & 32 else 0)
+        + (1 if mask & 64 else 0)
+    )
+
+
+def _varint(data: bytes, pos: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        b = data[pos]
+        pos += 1
+        value |= (b & 0x7F) << shift
+        if not b & 0x80:
+            return value, pos
+        shift += 7
+
+
+def mien_counts(payload: bytes) -> int:
+    """Avatar updates in a binary message (0 unless it is a RoomFrame)."""
+    first = payload[0]
+    if not first & 0x80:
+        return 0
+    n = first & 0x3F
+    if n == 63:
+        n += _varint(payload, 1)[0]
+    return n
+
+
+def mien_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
+    """(probe slot, counter) for each probe (slots below ``probes``) updated in a
+    RoomFrame without presence; [] otherwise."""
+    first = payload[0]
+    if first & 0xC0 != 0x80:
+        return []
+    n = first & 0x3F
+    pos = 1
+    if n == 63:
+        extra, pos = _varint(payload, 1)
+        n += extra
+    pos = _varint(payload, pos)[1] + 2  # epoch, seq
+    out: list[tuple[int, int]] = []
+    mask = 0
+    for _ in range(n):
+        b = payload[pos]
+        slot = b & 0x7F
+        if slot >= probes or slot == 0x7F:
+            break
+        pos += 1
+        if not b & 0x80:
+            mask = payload[pos]
+            pos += 1
+        size = _entry_size(payload, pos, mask)
+        if mask & 8:
+            form = mask & 3
+            off = pos + (1 + 2 * payload[pos] if form == 3 else 2 * form) + (1 if mask & 4 else 0)
+            x, y = struct.unpack_from("<bb", payload, off)
+            out.append((slot, gaze_counter(x, y)))
+        pos += size
+    return out
+
+
+def mien_update(slot: int, fields: Fields) -> bytes:
+    return client_frame(encode(StateUpdate(slot, fields)))
+
+
+# -- the naive relay: JSON per message -----------------------------------------------------
+
+
+def naive_update(slot: int, fields: Fields) -> bytes:
+    """What a user writes: the changed fields as JSON, the slot first."""
+    obj: dict[str, object] = {"slot": slot}
+    if fields.expressions is not None:
+        obj["expressions"] = [[i, round(w, 3)] for i, w in fields.expressions]
+    if fields.eyes is not None:
+        obj["eyes"] = [round(v, 3) for v in fields.eyes]
+    if fields.gaze is not None:
+        obj["gaze"] = [round(v, 4) for v in fields.gaze]
+    if fields.gaze_speed is not None:
+        obj["gaze_speed"] = fields.gaze_speed
+    if fields.head is not None:
+        obj["head"] = [round(v, 2) for v in fields.head]
+    if fields.wrinkle is not None:
+        obj["wrinkle"] = round(fields.wrinkle, 3)
+    return client_frame(json.dumps(obj, separators=(",", ":")).encode(), text=True)
+
+
+def naive_counts(payload: bytes) -> int:
+    return 1
+
+
+def naive_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
+    # b'{"slot":N,' with N a digit below 10 (probes are the first few slots)
+    if len(payload) > 10 and payload[9] == 0x2C and payload[8] - 48 < probes:
+        obj = json.loads(payload)
+        gaze = obj.get("gaze")
+        if gaze is not None:
+            return [(obj["slot"], gaze_counter(gaze_code(gaze[0]), gaze_code(gaze[1])))]
+    return []
+
+
+# -- the websockets broadcaster: 13 bytes of full state ------------------------------------
+
+_WS13 = struct.Struct("<HBBBBbbBbbbB")  # slot, mask, expr id, weight, eyes, gaze x, y, speed,
+# yaw, pitch, roll, wrinkle = 13 bytes
+
+
+class Ws13State:
+    """The full state a 13-byte message carries, updated by each script event."""
+
+    __slots__ = ("v",)
+
+    def __init__(self) -> None:
+        self.v = [0, 0, 0, 0, 0, 48, 0, 0, 0, 0]
+
+    def message(self, slot: int, f: Fields) -> bytes:
+        v = self.v
+        if f.expressions is not None:
+            pairs = expression_codes(f.expressions)
+            v[0], v[1] = pairs[0] if pairs else (0, 0)
+        if f.eyes is not None:
+            v[2] = eyelid_code(f.eyes[0]) | eyelid_code(f.eyes[1]) << 4
+        if f.gaze is not None:
+            v[3], v[4] = gaze_code(f.gaze[0]), gaze_code(f.gaze[1])
+        if f.gaze_speed is not None:
+            v[5] = speed_code(f.gaze_speed)
+        if f.head is not None:
+            v[6], v[7], v[8] = (angle_code(a) for a in f.head)
+        if f.wrinkle is not None:
+            v[9] = wrinkle_code(f.wrinkle)
+        return client_frame(_WS13.pack(slot, 0x7F, *v))
+
+
+def ws13_counts(payload: bytes) -> int:
+    return 1
+
+
+def ws13_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
+    if len(payload) == 13 and payload[0] < probes and payload[1] == 0:
+        x, y = struct.unpack_from("<bb", payload, 6)
+        return [(payload[0], gaze_counter(x, y))]
+    return []
+
+
+@dataclass(frozen=True)
+class Target:
+    name: str
+    counts: Callable[[bytes], int]
+    probe: Callable[[bytes, int], list[tuple[int, int]]]
+
+
+TARGET = {
+    "mien": Target("mien", mien_counts, mien_probe),
+    "naive": Target("naive", naive_counts, naive_probe),
+    "websockets": Target("websockets", ws13_counts, ws13_probe),
+}
