@@ -54,13 +54,20 @@ def main() -> None:
     n = args.avatars
     rng = np.random.default_rng(0)
     names = lib.names
-    targets = np.stack([
-        state(lib, expressions={names[int(k)]: float(rng.uniform()) for k in
-                                rng.choice(8, 2, replace=False)},
-              eyes=tuple(rng.uniform(0, 1, 2)), gaze=tuple(rng.uniform(-1, 1, 2)),
-              head=tuple(rng.uniform(-20, 20, 3)))
-        for _ in range(n)
-    ])
+    targets = np.stack(
+        [
+            state(
+                lib,
+                expressions={
+                    names[int(k)]: float(rng.uniform()) for k in rng.choice(8, 2, replace=False)
+                },
+                eyes=tuple(rng.uniform(0, 1, 2)),
+                gaze=tuple(rng.uniform(-1, 1, 2)),
+                head=tuple(rng.uniform(-20, 20, 3)),
+            )
+            for _ in range(n)
+        ]
+    )
     cur = np.zeros_like(targets)
     speed = np.full(n, lib.gaze_speed)
     r = rates(lib)
@@ -83,11 +90,16 @@ def main() -> None:
     ref = per_avatar_loop(lib, s_now[:50], base, ipd)
     err = max(float(np.abs(g.uv[i] - ref[i]).max()) for i in range(50))
     print(f"machine: {platform.processor() or platform.machine()}, numpy {np.__version__}")
-    print(f"{n} avatars, {mesh.vertex_count} vertices, {lib.count} expressions; "
-          f"median of {args.repeat} runs (peer: {max(2, args.repeat // 5)})")
+    print(
+        f"{n} avatars, {mesh.vertex_count} vertices, {lib.count} expressions; "
+        f"median of {args.repeat} runs (peer: {max(2, args.repeat // 5)})"
+    )
     print(f"{'variant':<38}{'ms/frame':>10}{'vs peer':>10}")
-    for label, t in (("mien advance+evaluate float64", t64), ("mien advance+evaluate float32", t32),
-                     ("peer: per-avatar loop (float64)", tpeer)):
+    for label, t in (
+        ("mien advance+evaluate float64", t64),
+        ("mien advance+evaluate float32", t32),
+        ("peer: per-avatar loop (float64)", tpeer),
+    ):
         print(f"{label:<38}{t:>10.2f}{tpeer / t:>9.1f}x")
     print(f"max |mien - peer| over 50 avatars: {err:.2e}")
 

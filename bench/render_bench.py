@@ -41,9 +41,16 @@ def main() -> None:
     bundle = make_bundle(im, pupils, nose=nose)
     r = FaceRenderer(ctx, args.size)
     avatar = r.upload(bundle)
-    rows = [state(lib, expressions={"happy": (k % 30) / 30}, eyes=((k % 7) / 7, 0.0),
-                  gaze=(np.sin(k / 5), 0.0), head=(10 * np.sin(k / 9), 0.0, 0.0))
-            for k in range(args.frames)]
+    rows = [
+        state(
+            lib,
+            expressions={"happy": (k % 30) / 30},
+            eyes=((k % 7) / 7, 0.0),
+            gaze=(np.sin(k / 5), 0.0),
+            head=(10 * np.sin(k / 9), 0.0, 0.0),
+        )
+        for k in range(args.frames)
+    ]
     r.render_state(avatar, rows[0])  # warm up (shader compile, first upload)
     t = time.perf_counter()
     for row in rows:
@@ -56,8 +63,9 @@ def main() -> None:
     vbo = ctx.buffer(m.vertices.astype("f4").tobytes())
     uvb = ctx.buffer(bundle.uvset.uv.astype("f4").tobytes())
     ibo = ctx.buffer(m.triangles.astype("i4").tobytes())
-    vao = ctx.vertex_array(prog, [(vbo, "3f", "a_pos"), (uvb, "2f", "a_uv")], index_buffer=ibo,
-                           index_element_size=4)
+    vao = ctx.vertex_array(
+        prog, [(vbo, "3f", "a_pos"), (uvb, "2f", "a_uv")], index_buffer=ibo, index_element_size=4
+    )
     tex = ctx.texture(bundle.texture.size, 4, bundle.texture.tobytes())
     fbo = ctx.simple_framebuffer((args.size, args.size), components=4)
     mat = mvp(m, (0, 0, 0)).T.astype("f4").tobytes()
@@ -74,8 +82,10 @@ def main() -> None:
     print(f"renderer: {ctx.info['GL_RENDERER']}")
     print(f"{args.size}×{args.size}, {args.frames} frames, state changing every frame")
     print(f"{'variant':<44}{'ms/frame':>9}{'frames/s':>10}")
-    print(f"{'mien (pupil + face layers, blends, readback)':<44}{mien_ms:>9.2f}{1000 / mien_ms:>10.1f}")
-    print(f"{'floor: one plain textured pass + readback':<44}{floor_ms:>9.2f}{1000 / floor_ms:>10.1f}")
+    print(f"{'mien (pupil + face layers, readback)':<44}{mien_ms:>9.2f}{1000 / mien_ms:>10.1f}")
+    print(
+        f"{'floor: one plain textured pass + readback':<44}{floor_ms:>9.2f}{1000 / floor_ms:>10.1f}"
+    )
     print(f"mien / floor: {mien_ms / floor_ms:.2f}")
 
 

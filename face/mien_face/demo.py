@@ -18,8 +18,12 @@ from mien_face.synthetic import make_face
 # Landmarks measured by eye on the shipped images.
 PORTRAITS = {
     "astronaut": ("skimage", "data/astronaut.png", (203.0, 100.6, 246.0, 103.6), (224.0, 126.0)),
-    "hopper": ("matplotlib", "mpl-data/sample_data/grace_hopper.jpg",
-               (222.5, 190.0, 302.5, 187.0), (265.0, 242.5)),
+    "hopper": (
+        "matplotlib",
+        "mpl-data/sample_data/grace_hopper.jpg",
+        (222.5, 190.0, 302.5, 187.0),
+        (265.0, 242.5),
+    ),
 }
 
 
@@ -30,7 +34,7 @@ def portrait_path(name: str) -> Path:
         module = __import__(package)
     except ImportError:
         raise SystemExit(f"the sample portraits need {package}: pip install 'mien[demo]'") from None
-    return Path(module.__file__).parent / rel
+    return Path(str(module.__file__)).parent / rel
 
 
 def demo_bundles() -> dict[str, Bundle]:
@@ -41,8 +45,9 @@ def demo_bundles() -> dict[str, Bundle]:
     for seed in (1, 4):
         im, pupils, nose = make_face(seed)
         closed, _, _ = make_face(seed, closed=True)
-        out[f"synthetic-{seed}"] = make_bundle(im, pupils, nose=nose, eyes_closed=closed,
-                                               name=f"synthetic-{seed}")
+        out[f"synthetic-{seed}"] = make_bundle(
+            im, pupils, nose=nose, eyes_closed=closed, name=f"synthetic-{seed}"
+        )
     return out
 
 

@@ -37,10 +37,20 @@ def _unb64(text: str) -> bytes:
     return base64.urlsafe_b64decode(text + "=" * (-len(text) % 4))
 
 
-def sign(secret: str, kind: str, room: str, avatars: tuple[str, ...] | list[str] = (),
-         ttl_s: float = 86400.0, now: float | None = None) -> str:
-    payload = {"k": kind, "r": room, "a": list(avatars),
-               "e": int((now if now is not None else time.time()) + ttl_s)}
+def sign(
+    secret: str,
+    kind: str,
+    room: str,
+    avatars: tuple[str, ...] | list[str] = (),
+    ttl_s: float = 86400.0,
+    now: float | None = None,
+) -> str:
+    payload = {
+        "k": kind,
+        "r": room,
+        "a": list(avatars),
+        "e": int((now if now is not None else time.time()) + ttl_s),
+    }
     body = _b64(json.dumps(payload, separators=(",", ":")).encode())
     mac = hmac.new(secret.encode(), body.encode(), hashlib.sha256).digest()
     return f"{body}.{_b64(mac)}"
@@ -54,8 +64,12 @@ def verify(secret: str, token: str, *, kind: str | None = None, now: float | Non
         if not hmac.compare_digest(want, _unb64(mac)):
             raise TokenError("token signature does not match")
         p = json.loads(_unb64(body))
-        claims = Claims(kind=str(p["k"]), room=str(p["r"]),
-                        avatars=tuple(str(a) for a in p["a"]), expires=float(p["e"]))
+        claims = Claims(
+            kind=str(p["k"]),
+            room=str(p["r"]),
+            avatars=tuple(str(a) for a in p["a"]),
+            expires=float(p["e"]),
+        )
     except TokenError:
         raise
     except (ValueError, KeyError, TypeError) as e:

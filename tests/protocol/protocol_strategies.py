@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from hypothesis import strategies as st
+
 from mien_protocol.messages import (
     MAX_SLOTS,
     AvatarEntry,

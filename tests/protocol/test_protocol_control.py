@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+
 from mien_protocol.codec import PROTOCOL_VERSION, decode_control, encode_control
 from mien_protocol.errors import CloseCode, LocalProtocolError, RemoteProtocolError
 from mien_protocol.messages import Claim, ControlMessage, ErrorMessage, Hello, Member, Roster

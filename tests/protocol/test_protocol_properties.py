@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from protocol_strategies import binary_messages, fields
+
 from mien_protocol.codec import decode, encode
 from mien_protocol.errors import RemoteProtocolError
 from mien_protocol.messages import BinaryMessage, StateUpdate
 from mien_protocol.quant import quantise
-from protocol_strategies import binary_messages, fields
 
 
 @settings(max_examples=300, deadline=None)

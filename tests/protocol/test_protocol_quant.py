@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
+
 from mien_protocol.codec import decode, encode, encode_room_frame, room_frame_update_count
 from mien_protocol.errors import LocalProtocolError
 from mien_protocol.messages import (

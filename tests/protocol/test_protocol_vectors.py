@@ -7,6 +7,7 @@ import json
 from typing import Any
 
 import pytest
+
 from mien_protocol import vectors
 from mien_protocol.codec import decode, encode
 from mien_protocol.data import vectors_dir

@@ -1,0 +1,65 @@
+"""Peer 1: the relay a user would write from the FastAPI websockets docs: a
+``ConnectionManager`` whose ``broadcast`` loops over every connection, one JSON message
+per state update in and out, library defaults (uvicorn's default websocket stack; the
+bots offer no permessage-deflate, so frames go uncompressed). One room: everyone
+connected. Usage: ``python bench/peers/naive_relay.py [--port 0]``; prints ``PORT n``."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import socket
+from typing import Any
+
+import uvicorn
+from fastapi import FastAPI, WebSocket, WebSocketDisconnect
+
+
+class ConnectionManager:
+    def __init__(self) -> None:
+        self.active_connections: list[WebSocket] = []
+
+    async def connect(self, websocket: WebSocket) -> None:
+        await websocket.accept()
+        self.active_connections.append(websocket)
+
+    def disconnect(self, websocket: WebSocket) -> None:
+        self.active_connections.remove(websocket)
+
+    async def broadcast(self, message: Any) -> None:
+        for connection in self.active_connections:
+            await connection.send_json(message)
+
+
+def make_app() -> FastAPI:
+    app = FastAPI()
+    manager = ConnectionManager()
+
+    @app.websocket("/ws")
+    async def websocket_endpoint(websocket: WebSocket) -> None:
+        await manager.connect(websocket)
+        try:
+            while True:
+                data = await websocket.receive_json()
+                await manager.broadcast(data)
+        except WebSocketDisconnect:
+            manager.disconnect(websocket)
+        except RuntimeError:  # sending to a connection that just went away
+            manager.disconnect(websocket)
+
+    return app
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--port", type=int, default=0)
+    args = ap.parse_args()
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", args.port))
+    print("PORT", sock.getsockname()[1], flush=True)
+    config = uvicorn.Config(make_app(), log_level="warning")
+    asyncio.run(uvicorn.Server(config).serve(sockets=[sock]))
+
+
+if __name__ == "__main__":
+    main()
