@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +31,8 @@ def cmd_loadtest(args: argparse.Namespace) -> int:
     try:
         doc = run(opts)
     except LoadTestError as e:
-        from mien_face.cli import CommandError
-
-        raise CommandError(str(e)) from None
+        print(f"mien loadtest: {e}", file=sys.stderr)
+        return 2
     args.out.write_text(json.dumps(doc, indent=1) + "\n")
     if args.plot is not None:
         report.plot(doc, None, args.plot)

@@ -9,7 +9,9 @@ Fields (rates are per second of the measured window):
   included); ``client_downlink_*``: per receiver, all avatars.
 - ``uplink_ws_bytes_per_avatar`` / ``uplink_tcp_bytes_per_avatar``: what one avatar's
   driver sends (TCP: its socket's segments, so the ACKs of its downlink too).
-- ``delivered_updates_per_s``: avatar entries received by all receivers together.
+- ``delivered_updates_per_s``: avatar entries received by all receivers together;
+  ``ws_bytes_per_delivered_update``: websocket bytes received per entry (a peer that
+  falls behind delivers less, so compare this, not only the per-second rates).
 - ``server_cpu_us_per_delivered``: server process user + system CPU over the window
   (psutil) divided by delivered updates.
 - ``latency_ms``: from a probe avatar's send (wall clock in its worker) to a receiver
@@ -124,6 +126,7 @@ def reduce(
         "sent_updates_per_s": tot["sent_messages"] / T,
         "received_messages_per_s": tot["messages"] / T,
         "delivered_updates_per_s": delivered,
+        "ws_bytes_per_delivered_update": tot["ws_bytes"] / max(1, tot["updates"]),
         "delivered_fraction": delivered / max(1e-9, tot["sent_messages"] / T * clients_per_room),
         "client_skipped_updates": tot["client_skipped"],
         "server_cpu_us_per_delivered": cpu * 1e6 / max(1, tot["updates"]) if cpu else None,

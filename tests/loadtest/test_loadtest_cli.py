@@ -1,0 +1,72 @@
+"""``mien loadtest`` itself: a short real run against a spawned server writes a result
+with every field and sane values; other hosts and unbounded runs are refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mien_client.loadtest.report import FIELDS
+from mien_client.loadtest.runner import LoadTestError, Options, check
+
+MIEN = [sys.executable, "-m", "mien_face.cli", "loadtest"]
+
+
+def test_a_short_spawned_run_reports_every_field(tmp_path: Path) -> None:
+    out = tmp_path / "result.json"
+    png = tmp_path / "result.png"
+    t0 = time.monotonic()
+    args = ["--spawn", "--rooms", "2", "--avatars", "5", "--script", "continuous"]
+    args += ["--duration", "3", "--out", str(out), "--plot", str(png), "--quiet"]
+    proc = subprocess.run([*MIEN, *args], capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert time.monotonic() - t0 < 60  # bounded: 3 s of scripts plus setup
+    doc = json.loads(out.read_text())
+    for name in FIELDS:
+        assert name in doc, name
+    assert png.stat().st_size > 1000
+    assert doc["receivers"] == 10 and doc["errors"] == {}
+    # 5 avatars changing every 30 Hz tick, seen by the 5 members of each room
+    assert 0.8 * 30 * 5 * 5 * 2 <= doc["delivered_updates_per_s"] <= 1.05 * 30 * 5 * 5 * 2
+    # eyes + gaze + head: 7-8 bytes an entry, 30 a second, plus shared frame overhead
+    assert 200 <= doc["ws_bytes_per_avatar_per_receiver"] <= 500
+    assert doc["tcp_bytes_per_avatar_per_receiver"] > doc["ws_bytes_per_avatar_per_receiver"]
+    assert 0 < doc["uplink_ws_bytes_per_avatar"] < 600
+    lat = doc["latency_ms"]
+    assert lat["samples"] > 50 and 0 < lat["p50"] <= lat["p99"] < 1000
+    assert doc["server_cpu_us_per_delivered"] > 0
+    assert doc["server_rss_mib"]["peak"] > 10
+    assert doc["staleness"]["updates_max"] is not None
+
+
+@pytest.mark.parametrize(
+    "url", ["http://10.0.0.1:8000", "http://example.com", "ws://192.168.1.2/ws"]
+)
+def test_other_hosts_are_refused(url: str) -> None:
+    with pytest.raises(LoadTestError, match=r"only loads servers on this machine"):
+        check(Options(server=url))
+    proc = subprocess.run(
+        [*MIEN, "--server", url, "--out", "/dev/null"], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2 and "127.0.0.1" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("opts", "fragment"),
+    [
+        (Options(spawn=True, avatars=5000), "--avatars"),
+        (Options(spawn=True, rooms=100), "--rooms"),
+        (Options(spawn=True, duration=3600), "--duration"),
+        (Options(spawn=True, avatars=1000, clients=1000, rooms=8), "--clients"),
+        (Options(), "exactly one of"),
+        (Options(spawn=True, target="naive"), "--spawn starts mien"),
+    ],
+)
+def test_unbounded_or_contradictory_runs_are_refused(opts: Options, fragment: str) -> None:
+    with pytest.raises(LoadTestError, match=fragment):
+        check(opts)
