@@ -1,11 +1,14 @@
 """A real room with several avatars, as a person sees it: the project's demo faces (two
 public-domain portraits and two synthetic faces) join one room — one through the page's
 own face picker and buttons, the others as scripted members over real websockets — each
-wearing another expression, gaze and pose. The test saves the page to docs/room.png
-(for the README) after checking that every face is drawn and animated to its target."""
+wearing another expression, gaze and pose. The test saves the page to out/room.png after
+checking that every face is drawn and animated to its target, and to docs/room.png (the
+README's picture) when run with MIEN_UPDATE_DOCS=1, so a plain test run leaves the
+checkout as it was."""
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -32,7 +35,8 @@ from mien_face.demo import demo_bundles
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-DOCS = Path(__file__).resolve().parents[2] / "docs"
+ROOT = Path(__file__).resolve().parents[2]
+DOCS = ROOT / "docs" if os.environ.get("MIEN_UPDATE_DOCS") == "1" else ROOT / "out"
 # Each scripted member's look: expression ids (library order), gaze, head pose.
 LOOKS = [
     {"expressions": {2: 1.0}, "gaze": (-0.6, 0.2), "head": (-12.0, 4.0, 0.0)},
@@ -83,7 +87,7 @@ def test_room_screenshot(server: Any, tmp_path: Path) -> None:
                 assert abs(row[-4] - look["head"][0]) < 0.5, (name, row)
                 px = decode_pixels(page.evaluate(f"mienTest.tilePixels({m['slot']})"), size)
                 assert px[..., 3].mean() > 60, f"{name}'s tile is empty"
-            DOCS.mkdir(exist_ok=True)
+            DOCS.mkdir(parents=True, exist_ok=True)
             out = DOCS / "room.png"
             page.screenshot(path=str(out), full_page=False)
             shot = np.asarray(Image.open(out))
