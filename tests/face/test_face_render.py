@@ -204,3 +204,21 @@ def test_matches_reference_image(
     diff = np.abs(np.asarray(got).astype(np.float64) - ref)
     assert diff.mean() <= 1.0, f"{name}: mean abs error {diff.mean():.2f}/255"
     assert (diff.max(axis=2) > 16).mean() <= 0.01, f"{name}: too many differing pixels"
+
+
+def test_wrinkle_image_blends_in_with_its_weight(renderer: FaceRenderer, synthetic: Bundle) -> None:
+    """Skin folds drawn on the forehead show with the wrinkle weight (and with the
+    expressions that carry wrinkles), and not at all without a wrinkle image."""
+    w, h = synthetic.texture.size
+    folds = Image.new("RGBA", (w, h), (0, 0, 0, 0))
+    for y in range(int(h * 0.14), int(h * 0.24), 9):
+        folds.paste((90, 50, 40, 200), (int(w * 0.3), y, int(w * 0.7), y + 3))
+    wrinkled = renderer.upload(dataclasses.replace(synthetic, wrinkles=folds))
+    plain = renderer.upload(synthetic)
+    forehead = box("brow_middle_L", half=0.3)
+    forehead = (slice(forehead[0].start - 20, forehead[0].stop - 20), forehead[1])
+    base = draw(renderer, wrinkled)
+    assert change(base, draw(renderer, wrinkled, wrinkle=1.0), forehead) > 3
+    angry = {"expressions": {"anger": 1.0}}
+    assert change(draw(renderer, plain, **angry), draw(renderer, wrinkled, **angry), forehead) > 2
+    assert np.array_equal(draw(renderer, plain), draw(renderer, plain, wrinkle=1.0))
