@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 from .codec import PROTOCOL_VERSION, Kind, decode, write_frame_head, write_joins, write_presence
 from .errors import LocalProtocolError, RemoteProtocolError
-from .messages import DEFAULT_FIELDS, Fields, Join, StateUpdate
+from .messages import DEFAULT_FIELDS, Fields, Join, StateUpdate, max_slots
 from .sequence import SEQ_MODULUS
 from .wire import (
     EXPR_COUNTED,
@@ -77,16 +77,22 @@ def parse_state_update(data: bytes, version: int = PROTOCOL_VERSION) -> tuple[in
     accepts (the common shapes are checked on the bytes; anything else is decoded, which
     raises the precise RemoteProtocolError)."""
     n = len(data)
-    if n >= 4 and data[0] == Kind.STATE_UPDATE and data[1] < 0x80:  # one-byte slot
-        mask = data[2]
-        if _FIXED_SIZE[mask] == n - 3:
-            pos = 3
+    if n >= 4 and data[0] == Kind.STATE_UPDATE:
+        slot = data[1]
+        m = 2  # where the mask is
+        if slot >= 0x80:  # a two-byte varint slot (v2), canonical: second byte nonzero
+            b = data[2]
+            slot = (slot & 0x7F) | b << 7 if version >= 2 and 0 < b < 0x80 else -1
+            m = 3
+        mask = data[m] if 0 <= slot < max_slots(version) else 0
+        if _FIXED_SIZE[mask] == n - m - 1:
+            pos = m + 1
             form = mask & EXPR_FORM
             ok = True
             if form == 1:
-                ok = data[4] != 0
+                ok = data[pos + 1] != 0
             elif form == 2:
-                ok = data[4] != 0 and data[6] != 0 and data[3] < data[5]
+                ok = data[pos + 1] != 0 and data[pos + 3] != 0 and data[pos] < data[pos + 2]
             pos += 2 * form
             if mask & EYES:
                 pos += 1
@@ -98,7 +104,7 @@ def parse_state_update(data: bytes, version: int = PROTOCOL_VERSION) -> tuple[in
             if mask & HEAD:
                 ok = ok and 0x80 not in data[pos : pos + 3]
             if ok:
-                return data[1], bytes(data[2:])
+                return slot, bytes(data[m:])
     msg = decode(data, version)
     if not isinstance(msg, StateUpdate):
         raise RemoteProtocolError(f"expected a StateUpdate, got {type(msg).__name__}")

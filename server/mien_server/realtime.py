@@ -13,7 +13,9 @@ changed. When the node is overloaded the loop runs late, frames come less often 
 more avatars each: delivered updates per second hold up, and no avatar falls further
 behind than one frame. One flush = one encoding whose bytes, framed once, are written to
 every member whose socket can take it now; a member that cannot is skipped and later gets
-a Snapshot (latest state wins)."""
+a Snapshot (latest state wins). When the loop runs late (the node is overloaded), the room
+stretches its frame gap (up to two ticks): fewer, fuller frames carry the same state with
+fewer writes. Slow receivers do not stretch it: they are skipped, never waited for."""
 
 from __future__ import annotations
 
@@ -87,7 +89,9 @@ class RoomRuntime:
             presence_interval=s.presence_interval_s,
         )
         self.delay = max(0.0, s.frame_delay_s)
-        self.gap = 1.0 / s.max_frame_hz
+        self.min_gap = self.gap = 1.0 / s.max_frame_hz
+        # an overloaded loop stretches the gap between frames, to two ticks at most
+        self.max_gap = max(self.min_gap, 2.0 / s.tick_hz)
         self.loop = asyncio.get_running_loop()
         self.dirty = asyncio.Event()
         self.first_change: float | None = None
@@ -132,9 +136,17 @@ class RoomRuntime:
             first = self.first_change
             if first is None:
                 first = self.first_change = loop.time()
-            wait = max(first + self.delay, self.last_flush + self.gap) - loop.time()
+            due = max(first + self.delay, self.last_flush + self.gap)
+            wait = due - loop.time()
             if wait > 0:
                 await asyncio.sleep(wait)
+            # the loop ran late (the node is overloaded): stretch the gap, so frames get
+            # fewer and fuller (the same state in fewer writes); shrink it back when not
+            late = loop.time() - due
+            if late > self.gap / 2:
+                self.gap = min(self.max_gap, self.gap * 1.25)
+            elif self.gap > self.min_gap:
+                self.gap = max(self.min_gap, self.gap / 1.05)
             self.dirty.clear()
             try:
                 self.tick()
@@ -187,6 +199,7 @@ class RoomRuntime:
                 skipped += 1
         self.n_out += sent
         self.n_skipped += skipped
+
 
     def catch_up(self, conn: Connection) -> None:
         """Write what a member that is behind (or new) needs now, if its socket can take it."""

@@ -14,8 +14,9 @@ Invariants:
 - A slot freed by a leave is not reused until that leave has been flushed, so a frame
   never carries a leave and a join for the same slot.
 - Presence (joins, leaves) goes out together with a new Roster, at most once per
-  ``presence_interval`` (a burst of joins costs each member one Roster, not one per join),
-  and every member gets that Roster before the frame that carries the presence.
+  ``presence_interval`` (a burst of joins costs each member one Roster, not one per join)
+  and, in big rooms, no more often than keeps Roster traffic under ROSTER_BYTES_PER_S;
+  every member gets that Roster before the frame that carries the presence.
 - Memory per member is O(its driven slots) plus two flags: a member that cannot take the
   current frame is marked ``behind`` and later gets one Snapshot (the newest state of each
   avatar), never a backlog of frames.
@@ -38,6 +39,9 @@ from mien_protocol.wire import Reader, read_fields
 Payload = bytes | str  # a binary message, or a JSON control message (text frame)
 
 V1_SLOTS = 127  # slots 0..126: the ones v1 and v2 write alike (SPEC.md 2)
+# Every membership change sends every member the whole Roster, O(N) bytes to N members:
+# presence is published no more often than keeps that under this many bytes a second.
+ROSTER_BYTES_PER_S = 16e6
 _FOLD_AT = 64  # state log length at which it is folded into one block
 
 
@@ -148,6 +152,7 @@ class Room:
         self.v1_members = 0
         self._snapshot: bytes | None = None
         self._roster_base: dict[int, str] = {}  # protocol version -> roster, driven = []
+        self._roster_bytes = 0  # size of the last Roster built
 
     # -- membership ----------------------------------------------------------------------
 
@@ -309,9 +314,12 @@ class Room:
 
     def presence_due(self, now: float | None) -> bool:
         """Whether a frame flushed at ``now`` would publish a new Roster and presence."""
-        return self.roster_version != self._published and (
-            now is None or now - self._published_at >= self.presence_interval
-        )
+        if self.roster_version == self._published:
+            return False
+        if now is None:
+            return True
+        cost = self._roster_bytes * len(self.members) / ROSTER_BYTES_PER_S
+        return now - self._published_at >= max(self.presence_interval, cost)
 
     def flush(self, now: float | None = None) -> Flush | None:
         """Encode the next frame from what changed since the last one (None: nothing to
@@ -390,6 +398,7 @@ class Room:
             )
             msg = Roster(member.version, self.id, members, (), self.library_version)
             base = self._roster_base[member.version] = encode_control(msg)
+            self._roster_bytes = len(base)
         if not member.driven:
             return base
         driven = ",".join(str(s) for s in sorted(member.driven))

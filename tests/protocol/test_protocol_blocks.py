@@ -20,7 +20,14 @@ wide_slots = st.integers(0, 4095)
 @settings(max_examples=400, deadline=None)
 @given(st.binary(min_size=0, max_size=16))
 def test_parse_accepts_exactly_what_decode_accepts(body: bytes) -> None:
-    for data in (b"\x02" + body, b"\x02\x05" + body, b"\x02\x05\x08" + body):
+    for data in (
+        b"\x02" + body,
+        b"\x02\x05" + body,
+        b"\x02\x05\x08" + body,
+        b"\x02\x85\x01\x08" + body,  # a two-byte slot
+        b"\x02\x85\x00\x08" + body,  # a non-canonical one
+        b"\x02\xff\x7f\x08" + body,  # beyond 4095
+    ):
         try:
             msg = decode(data)
         except RemoteProtocolError as exc:

@@ -22,6 +22,7 @@ import socket
 import sys
 import time
 from collections.abc import Iterator
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,6 +39,7 @@ from mien_client.scripts import Event, continuous, meeting
 from mien_protocol.codec import PROTOCOL_VERSION, encode_control
 from mien_protocol.messages import Fields, Hello
 
+JOINERS = 16  # handshakes in flight per worker
 OUT_LIMIT = 16 * 1024  # a bot whose unsent bytes pass this skips updates (latest wins)
 RECV_CHUNK = 1 << 18
 
@@ -133,11 +135,13 @@ def _connect(
         while not got_snapshot:
             op, payload = _read_frame(sock, buf)
             if op == 0x1:
-                roster = json.loads(payload)
-                if roster.get("type") == "error":
-                    raise ConnectionError(f"refused: {roster.get('code')} {roster.get('reason')}")
-                if roster.get("type") == "roster" and not slots:
-                    slots = list(roster["driven"])
+                if payload.startswith(b'{"type":"error"'):
+                    err = json.loads(payload)
+                    raise ConnectionError(f"refused: {err.get('code')} {err.get('reason')}")
+                at = payload.rfind(b'"driven":[')  # a Roster can be large: read only this
+                if at >= 0 and not slots:
+                    end = payload.index(b"]", at)
+                    slots = json.loads(payload[at + 9 : end + 1])
             elif op == 0x2 and payload[:1] == b"\x01":
                 got_snapshot = True
             elif op == 0x8:
@@ -164,6 +168,7 @@ class Worker:
             "client_skipped": 0,
         }
         self.total_messages = 0
+        self.rnd = random.Random(cfg.get("seed", 0))
         self.sent_log: list[tuple[int, int, int, float]] = []  # room, probe, k, t
         self.recv_log: list[tuple[int, int, int, float]] = []  # room, slot, k, t
 
@@ -175,6 +180,7 @@ class Worker:
         while the others are still joining."""
         for key, _ in self.sel.select(timeout):
             self.receive(key.data, time.time(), False)
+            self.flush_out(key.data)
 
     def wait_for_go(self) -> float:
         """Keep reading the sockets until the runner's ``GO <t>`` line arrives."""
@@ -188,35 +194,59 @@ class Worker:
                             raise SystemExit(1)
                         return float(line.split()[1])
                     self.receive(key.data, time.time(), False)
+                    self.flush_out(key.data)
         finally:
             self.sel.unregister(sys.stdin)
 
     def setup(self) -> None:
-        rnd = random.Random(self.cfg.get("seed", 0))
-        hz = float(self.cfg["tick_hz"])
-        for spec in self.cfg["bots"]:
+        """Join every bot: probe bots one by one first (so they get a room's lowest
+        slots), the others JOINERS at a time, reading the joined ones meanwhile."""
+        specs = self.cfg["bots"]
+        first = [s for s in specs if any(p >= 0 for p in s.get("probes", []))]
+        rest = [s for s in specs if s not in first]
+        for spec in first:
             self.drain()
-            try:
-                sock, slots, rest = _connect(self.cfg, spec)
-            except (OSError, ConnectionError) as e:
-                self.error(f"connect: {e}"[:120])
-                continue
-            bot = Bot(sock, spec["room"], bool(spec.get("record")), rx=rest)
-            probe_ids = spec.get("probes", [])
-            for i, slot in enumerate(slots):
-                seed = (
-                    spec["seeds"][i] if i < len(spec.get("seeds", [])) else rnd.randrange(1 << 30)
+            self._joined(spec, self._try_connect(spec))
+        with ThreadPoolExecutor(JOINERS) as pool:
+            futures = {pool.submit(self._try_connect, spec): spec for spec in rest}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.02, return_when=FIRST_COMPLETED)
+                for f in done:
+                    self._joined(futures[f], f.result())
+                self.drain()
+
+    def _try_connect(
+        self, spec: dict[str, Any]
+    ) -> tuple[socket.socket, list[int], bytearray] | str:
+        try:
+            return _connect(self.cfg, spec)
+        except (OSError, ConnectionError) as e:
+            return f"connect: {e}"[:120]
+
+    def _joined(
+        self, spec: dict[str, Any], got: tuple[socket.socket, list[int], bytearray] | str
+    ) -> None:
+        if isinstance(got, str):
+            self.error(got)
+            return
+        rnd = self.rnd
+        hz = float(self.cfg["tick_hz"])
+        sock, slots, rest = got
+        bot = Bot(sock, spec["room"], bool(spec.get("record")), rx=rest)
+        probe_ids = spec.get("probes", [])
+        for i, slot in enumerate(slots):
+            seed = spec["seeds"][i] if i < len(spec.get("seeds", [])) else rnd.randrange(1 << 30)
+            bot.avatars.append(
+                Avatar(
+                    slot,
+                    _script(self.cfg["script"], seed, hz),
+                    rnd.uniform(0.0, 1.0 / hz),
+                    probe_ids[i] if i < len(probe_ids) else -1,
                 )
-                bot.avatars.append(
-                    Avatar(
-                        slot,
-                        _script(self.cfg["script"], seed, hz),
-                        rnd.uniform(0.0, 1.0 / hz),
-                        probe_ids[i] if i < len(probe_ids) else -1,
-                    )
-                )
-            self.bots.append(bot)
-            self.sel.register(sock, selectors.EVENT_READ, bot)
+            )
+        self.bots.append(bot)
+        self.sel.register(sock, selectors.EVENT_READ, bot)
 
     # -- sending ------------------------------------------------------------------------
 
@@ -291,7 +321,9 @@ class Worker:
                         full = payload if n <= 64 else bytes(buf[pos + head : stop])
                         for slot, k in probe(full, self.probes):
                             self.recv_log.append((bot.room, slot, k, now))
-            if op == 0x8:
+            if op == 0x9 and n < 126:  # a ping: answer it, as RFC 6455 asks
+                bot.out += bytes((0x8A, 0x80 | n, 0, 0, 0, 0)) + bytes(buf[pos + head : stop])
+            elif op == 0x8:
                 code = int.from_bytes(buf[pos + head : pos + head + 2], "big") if n >= 2 else 1005
                 self.error(f"close {code}")
             pos = stop

@@ -255,7 +255,14 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
             rooms: list[setup.Room] | None = asyncio.run(
                 setup.seed_store(tmp, secret, opts.rooms, opts.avatars, clients, 5000)
             )
-            port, pid = stack.enter_context(spawn_server(opts.server_env, tmp, secret))
+            # a connection driving k avatars sends k times the one-avatar rate
+            per_conn = math.ceil(opts.avatars / clients)
+            env = {
+                "MIEN_RATE_PER_S": str(90 * per_conn),
+                "MIEN_RATE_BURST": str(120 * per_conn),
+                **opts.server_env,
+            }
+            port, pid = stack.enter_context(spawn_server(env, tmp, secret))
             host, path = "127.0.0.1", "/ws"
             pid_or_none: int | None = pid
         else:
