@@ -200,7 +200,6 @@ class RoomRuntime:
         self.n_out += sent
         self.n_skipped += skipped
 
-
     def catch_up(self, conn: Connection) -> None:
         """Write what a member that is behind (or new) needs now, if its socket can take it."""
         if conn in self.room.members:
