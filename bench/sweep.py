@@ -95,7 +95,7 @@ def table(rows: list[dict[str, Any]]) -> str:
     lines.append("")
     lines.append("ratios mien / peer (delivered: higher is better; bytes, CPU, p99: lower is)")
     lines.append(
-        f"{'N':>5} {'peer':>10} {'delivered':>10} {'ws bytes':>9} {'CPU/upd':>8} {'p99':>6}"
+        f"{'N':>5} {'peer':>10} {'delivered':>10} {'B/update':>9} {'CPU/upd':>8} {'p99':>6}"
     )
     by = {(r["n"], r["target"]): r["result"] for r in rows}
     for n in sorted({r["n"] for r in rows}):
