@@ -1,0 +1,87 @@
+"""``make run``: the demo server with its room alive. Seeds the room ``demo`` (the sample
+portraits and synthetic faces, mien_server.demo), serves it, and drives every demo avatar
+with the ``meeting`` script over real websockets, so whoever opens the printed link sees
+faces changing expression, looking around and blinking — and can join with their own.
+``--no-bots`` serves the seeded room alone."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+from pathlib import Path
+from typing import Any
+
+import uvicorn
+
+from mien_client.access import RoomAccess
+from mien_client.bot import Bot, run_script
+from mien_client.client import RoomClient
+from mien_client.rest import Api, Credentials
+from mien_client.scripts import meeting
+from mien_server.app import resolve_secret
+from mien_server.commands import uvicorn_config
+from mien_server.demo import Demo, seed
+from mien_server.settings import Settings
+
+
+async def drive(base_url: str, demo: Demo) -> None:
+    """One bot per demo avatar, each on its own connection, playing ``meeting`` forever."""
+    async with Api(base_url) as api:
+        invite = demo.invite_url.rpartition("invite=")[2]
+        access = RoomAccess(room_id=demo.room, key=demo.room_key, invite=invite)
+        bots: list[Bot] = []
+        try:
+            for a in demo.avatars.values():
+                client = RoomClient(api, access, [Credentials(a["id"], a["owner_token"])])
+                await client.start()
+                bots.append(Bot(client, a["id"], await api.library(client.view.expression_library)))
+            print(f"demo: {len(bots)} bots are driving the demo avatars", flush=True)
+            await asyncio.gather(*(run_script(b, meeting(seed=k)) for k, b in enumerate(bots)))
+        finally:
+            for b in bots:
+                await b.close()
+
+
+async def run(settings: Settings, bots: bool) -> None:
+    demo = await seed(settings)
+    print(f"\nmien demo: room '{demo.room}' with {len(demo.avatars)} avatars")
+    print(f"  open in a browser (watch, or join with your own face): {demo.invite_url}\n")
+    server = uvicorn.Server(uvicorn_config(settings))
+    serving = asyncio.create_task(server.serve())
+    driving: asyncio.Task[None] | None = None
+    try:
+        while not server.started:
+            if serving.done():
+                await serving  # start-up failed (port taken, ...): raise its error
+                return
+            await asyncio.sleep(0.05)
+        if bots:
+            driving = asyncio.create_task(drive(settings.base_url(), demo))
+        await serving
+    finally:
+        if driving is not None:
+            driving.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await driving
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mien_client.livedemo", description=__doc__)
+    ap.add_argument("--host", default=None)
+    ap.add_argument("--port", type=int, default=None)
+    ap.add_argument("--data", type=Path, default=None, help="data folder (default ./var)")
+    ap.add_argument("--no-bots", action="store_true", help="serve the room without its bots")
+    args = ap.parse_args(argv)
+    overrides: dict[str, Any] = {}
+    for key, value in (("host", args.host), ("port", args.port), ("data_dir", args.data)):
+        if value is not None:
+            overrides[key] = value
+    settings = resolve_secret(Settings(**overrides))
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(run(settings, bots=not args.no_bots))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
