@@ -83,6 +83,7 @@ export class Connection {
     const ws = new WebSocket(`${this.wsUrl}?token=${encodeURIComponent(token)}`);
     ws.binaryType = "arraybuffer";
     this.ws = ws;
+    let joined = false; // this connection's first roster opens it
     ws.onopen = () => {
       this.onOpen?.();
       const hello = { type: "hello", version: this.version, token, claims: this.claims() };
@@ -91,7 +92,9 @@ export class Connection {
     ws.onmessage = (ev) => {
       if (typeof ev.data === "string") {
         const msg = decodeControl(ev.data);
-        if (msg.type === "roster") {
+        if (msg.type === "roster" && !joined) {
+          // Later rosters (presence changes) must not hide the "Reconnected." notice.
+          joined = true;
           if (this.attempt > 0 || this.reconnecting) this.status("open", TEXT.reconnected);
           else this.status("open", TEXT.connected);
           this.attempt = 0;

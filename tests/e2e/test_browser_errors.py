@@ -66,12 +66,14 @@ def browser() -> Iterator[Any]:
 
 
 def message_is(page: Any, text: str, timeout_s: float = 15.0) -> None:
+    """Wait until the page shows ``text`` in its message bar. Text and visibility are
+    checked in one step: a transient message ("Reconnected.") may hide itself right after."""
     page.wait_for_function(
-        f"document.getElementById('message').textContent === {json.dumps(text)}",
+        "(t) => { const el = document.getElementById('message');"
+        " return el.textContent === t && !el.hidden && el.offsetParent !== null; }",
+        arg=text,
         timeout=timeout_s * 1000,
     )
-    assert page.locator("#message").is_visible()
-    assert page.inner_text("#message") == text
 
 
 def test_bad_invite(server: Any, browser: Any) -> None:
