@@ -10,7 +10,6 @@ import argparse
 import asyncio
 import contextlib
 from pathlib import Path
-from typing import Any
 
 import uvicorn
 
@@ -20,7 +19,7 @@ from mien_client.client import RoomClient
 from mien_client.rest import Api, Credentials
 from mien_client.scripts import meeting
 from mien_server.app import resolve_secret
-from mien_server.commands import uvicorn_config
+from mien_server.commands import settings_from_args, uvicorn_config
 from mien_server.demo import Demo, seed
 from mien_server.settings import Settings
 
@@ -73,11 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=Path, default=None, help="data folder (default ./var)")
     ap.add_argument("--no-bots", action="store_true", help="serve the room without its bots")
     args = ap.parse_args(argv)
-    overrides: dict[str, Any] = {}
-    for key, value in (("host", args.host), ("port", args.port), ("data_dir", args.data)):
-        if value is not None:
-            overrides[key] = value
-    settings = resolve_secret(Settings(**overrides))
+    settings = resolve_secret(settings_from_args(args))
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(run(settings, bots=not args.no_bots))
     return 0

@@ -24,7 +24,7 @@ from mien_face.images import encode_png
 from mien_face.synthetic import make_face
 from mien_server import auth
 from mien_server.app import resolve_secret
-from mien_server.commands import uvicorn_config
+from mien_server.commands import settings_from_args, uvicorn_config
 from mien_server.routers import images
 from mien_server.settings import Settings
 from mien_server.store import Store
@@ -164,11 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=Path, default=None, help="data folder (default ./var)")
     ap.add_argument("--seed-only", action="store_true", help="seed, print links, exit")
     args = ap.parse_args(argv)
-    overrides: dict[str, Any] = {}
-    for key, value in (("host", args.host), ("port", args.port), ("data_dir", args.data)):
-        if value is not None:
-            overrides[key] = value
-    settings = resolve_secret(Settings(**overrides))
+    settings = resolve_secret(settings_from_args(args))
     demo = asyncio.run(seed(settings))
     print(f"\nmien demo: room '{demo.room}' with {len(demo.avatars)} avatars")
     print(f"  watch / join with your own avatar: {demo.invite_url}")
