@@ -6,66 +6,30 @@ checks."""
 from __future__ import annotations
 
 import asyncio
-import socket
-import threading
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
 import numpy as np
-import uvicorn
 from PIL import Image
 
-from mien_server.commands import uvicorn_config
+from mien_server.embedded import EmbeddedServer
 from mien_server.settings import Settings
 
 T = TypeVar("T")
 
 
-@dataclass
-class ServerThread:
-    """uvicorn serving ``create_app(settings)`` in a background thread."""
+class ServerThread(EmbeddedServer):
+    """The real server for the client tests, on 127.0.0.1 and a free port."""
 
-    data_dir: Path
-    port: int = 0
-    server: uvicorn.Server | None = None
-    thread: threading.Thread | None = None
-    sock: socket.socket | None = field(default=None, repr=False)
+    def __init__(self, data_dir: Path) -> None:
+        super().__init__(Settings(host="127.0.0.1", port=0, data_dir=data_dir))
+        self.data_dir = data_dir
 
     @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def start(self) -> ServerThread:
-        sock = socket.socket()
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        sock.bind(("127.0.0.1", self.port))
-        sock.listen(128)
-        self.port = sock.getsockname()[1]
-        settings = Settings(host="127.0.0.1", port=self.port, data_dir=self.data_dir)
-        self.sock = sock
-        self.server = uvicorn.Server(uvicorn_config(settings, log_level="warning"))
-        self.thread = threading.Thread(
-            target=self.server.run, kwargs={"sockets": [sock]}, daemon=True, name="uvicorn"
-        )
-        self.thread.start()
-        deadline = time.monotonic() + 20
-        while not self.server.started:
-            if not self.thread.is_alive() or time.monotonic() > deadline:
-                raise RuntimeError("uvicorn did not start")
-            time.sleep(0.02)
-        return self
-
-    def stop(self) -> None:
-        if self.server is not None and self.thread is not None:
-            self.server.should_exit = True
-            self.thread.join(15)
-            assert not self.thread.is_alive(), "uvicorn did not stop"
-        if self.sock is not None:
-            self.sock.close()
-        self.server = self.thread = self.sock = None
+    def port(self) -> int:
+        return self.settings.port
 
 
 async def eventually(

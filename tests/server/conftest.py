@@ -14,19 +14,17 @@ import socket
 import sqlite3
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-import uvicorn
 from PIL import Image
 
-from mien_server.commands import uvicorn_config
+from mien_server.embedded import EmbeddedServer
 from mien_server.settings import Settings
 
 REPO = Path(__file__).resolve().parents[2]
@@ -59,18 +57,8 @@ def db_counts(db: Path) -> dict[str, int]:
         con.close()
 
 
-@dataclass
-class LiveServer:
-    """uvicorn serving ``create_app(settings)`` in a background thread."""
-
-    settings: Settings
-    server: uvicorn.Server | None = None
-    thread: threading.Thread | None = None
-    sock: socket.socket | None = field(default=None, repr=False)
-
-    @property
-    def url(self) -> str:
-        return f"http://{self.settings.host}:{self.settings.port}"
+class LiveServer(EmbeddedServer):
+    """The server under test (an EmbeddedServer), with views the tests use."""
 
     @property
     def ws_url(self) -> str:
@@ -90,40 +78,6 @@ class LiveServer:
 
     def client(self, **kw: Any) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=30.0, **kw)
-
-    def start(self) -> LiveServer:
-        # Bind first, so the port is known before the app is built (links, Origin check).
-        sock = socket.socket()
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        sock.bind((self.settings.host, self.settings.port))
-        sock.listen(128)
-        self.settings = self.settings.model_copy(update={"port": sock.getsockname()[1]})
-        self.sock = sock
-        self.server = uvicorn.Server(uvicorn_config(self.settings, log_level="warning"))
-        # The app resolved the token secret (settings or data_dir/secret): keep its view.
-        self.settings = self.server.config.app.state.services.settings
-        self.thread = threading.Thread(
-            target=self.server.run,
-            kwargs={"sockets": [sock]},
-            daemon=True,
-            name=f"uvicorn:{self.settings.port}",
-        )
-        self.thread.start()
-        deadline = time.monotonic() + 20
-        while not self.server.started:
-            if not self.thread.is_alive() or time.monotonic() > deadline:
-                raise RuntimeError("uvicorn did not start")
-            time.sleep(0.02)
-        return self
-
-    def stop(self) -> None:
-        if self.server is not None and self.thread is not None:
-            self.server.should_exit = True
-            self.thread.join(15)
-            assert not self.thread.is_alive(), "uvicorn did not stop"
-        if self.sock is not None:
-            self.sock.close()
-        self.server = self.thread = self.sock = None
 
 
 @pytest.fixture
