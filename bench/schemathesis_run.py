@@ -50,7 +50,12 @@ def wait_ready(url: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--max-examples", type=int, default=50)
-    ap.add_argument("--workers", default="2")
+    # One worker: with two, schemathesis parses lambda sources (through Hypothesis) in two
+    # threads at once, and CPython 3.11 before 3.11.8 shares the AST constructor's recursion
+    # counter between threads (python/cpython#106905): "AST constructor recursion depth
+    # mismatch", a Runtime Error that depends on the seed. Seen in CI with seed
+    # 143956725581160264935695482774980196502.
+    ap.add_argument("--workers", default="1")
     args, extra = ap.parse_known_args(argv)
     st = shutil.which("st", path=str(Path(sys.executable).parent)) or shutil.which("st")
     if st is None:
