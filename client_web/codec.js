@@ -6,19 +6,21 @@
 //   {type: "snapshot", epoch, seq, members, entries}.
 // Every message has exactly one valid encoding; decode rejects every other byte string
 // with a RemoteProtocolError (its .code is the close code to use). `version` is the one
-// the connection's Hello fixed (default PROTOCOL_VERSION): v2 widens slots and counts.
+// the connection's Hello fixed (default PROTOCOL_VERSION): v2 widens slots and counts;
+// v3 lets RoomFrame entries be deltas, {slot, delta} (wire.js, SPEC.md 4.4) — only there:
+// decode rejects a delta in a v1/v2 frame, a Snapshot or a StateUpdate.
 import { LocalProtocolError, RemoteProtocolError } from "./errors.js";
 import { SEQ_MODULUS } from "./sequence.js";
 import {
-  checkSlot, checkU32, encodeFields, maxSlots, readEntries, readFields, readJoins,
-  Reader, writeCount, writeEntries, writeJoin, Writer,
+  checkSlot, checkU32, DELTA_VERSION, encodeFields, maxSlots, readEntries, readFields,
+  readJoins, Reader, writeCount, writeEntries, writeJoin, Writer,
 } from "./wire.js";
 
 export { decodeControl, encodeControl } from "./control.js";
 
-export const PROTOCOL_VERSION = 2;
+export const PROTOCOL_VERSION = 3;
 /** Versions this client can speak (the Hello picks one for the connection). */
-export const SUPPORTED_VERSIONS = [1, 2];
+export const SUPPORTED_VERSIONS = [1, 2, 3];
 
 export const Kind = Object.freeze({
   SNAPSHOT: 0x01,
@@ -87,7 +89,7 @@ export function encodeRoomFrame(epoch, seq, updates, joins = [], leaves = [],
       }
     }
   }
-  writeEntries(w, updates, version);
+  writeEntries(w, updates, version, version >= DELTA_VERSION);
   return w.result();
 }
 
@@ -188,7 +190,7 @@ function decodeRoomFrame(r, first) {
       throw new RemoteProtocolError("empty presence section: clear the presence flag");
     }
   }
-  const updates = readEntries(r, n);
+  const updates = readEntries(r, n, r.deltas);
   if (leaves.length) {
     const rejoined = new Set(joins.map((j) => j.slot));
     for (const e of updates) {

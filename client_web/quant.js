@@ -1,7 +1,8 @@
 // Quantisation: field values <-> the small integers the wire carries (mirrors
 // protocol/mien_protocol/quant.py). Rounding is floor(x * scale + 0.5), then clamping,
-// so JavaScript and Python produce the same bytes.
-import { LocalProtocolError } from "./errors.js";
+// so JavaScript and Python produce the same bytes. applyDelta turns a v3 delta entry and
+// the state it applies to into fields.
+import { LocalProtocolError, RemoteProtocolError } from "./errors.js";
 
 export const WEIGHT_SCALE = 255;
 export const EYELID_SCALE = 15;
@@ -58,5 +59,60 @@ export function quantiseFields(f) {
   if (f.gaze_speed != null) out.gaze_speed = speedCode(f.gaze_speed) / SPEED_SCALE;
   if (f.head != null) out.head = f.head.map((a) => angleCode(a));
   if (f.wrinkle != null) out.wrinkle = wrinkleCode(f.wrinkle) / WEIGHT_SCALE;
+  return out;
+}
+
+/** A delta entry that does not apply to the state this receiver holds (a code out of
+ * range, another number of expressions): the receiver has lost sync and resyncs with a
+ * SnapshotRequest (SPEC.md 4.4). Not a close: decoding alone cannot see it. */
+export class DeltaMismatch extends RemoteProtocolError {}
+
+export const DELTA_MIN = -8; // a signed nibble
+export const DELTA_MAX = 7;
+
+function step(base, d, lo, hi, what) {
+  const q = base + d;
+  if (q < lo || q > hi) {
+    throw new DeltaMismatch(`${what} code ${base} ${d < 0 ? "" : "+"}${d} is out of ${lo}..${hi}`);
+  }
+  return q;
+}
+
+/** The fields delta `d` (wire.js's {slot, delta} codes) stands for on top of `base`, the
+ * full state held for its slot (DEFAULT_FIELDS overlaid with what was received): only
+ * the fields `d` carries, valued exactly as an absolute entry would decode them. The
+ * held values are quantised back to codes (they came off the wire, so that is exact).
+ * Throws DeltaMismatch when it does not apply (mirrors quant.apply_delta). */
+export function applyDelta(base, d) {
+  const out = {};
+  if (d.expressions != null) {
+    const pairs = expressionCodes(base.expressions ?? []);
+    if (pairs.length !== d.expressions.length) {
+      throw new DeltaMismatch(`delta for ${d.expressions.length} expression weight(s),` +
+        ` the state has ${pairs.length}`);
+    }
+    // Steps go to the held pairs in ascending id order; the ids stay as they are.
+    out.expressions = pairs.map(([eid, q], i) =>
+      [eid, step(q, d.expressions[i], 1, 255, "expression weight") / WEIGHT_SCALE]);
+  }
+  if (d.eyes != null) out.eyes = d.eyes.map((e) => e / EYELID_SCALE); // absolute codes
+  if (d.gaze != null) {
+    const [gx, gy] = base.gaze;
+    out.gaze = [
+      step(gazeCode(gx), d.gaze[0], -127, 127, "gaze x") / GAZE_SCALE,
+      step(gazeCode(gy), d.gaze[1], -127, 127, "gaze y") / GAZE_SCALE,
+    ];
+  }
+  if (d.gaze_speed != null) {
+    out.gaze_speed = step(speedCode(base.gaze_speed), d.gaze_speed, 0, 255, "gaze speed") /
+      SPEED_SCALE;
+  }
+  if (d.head != null) {
+    out.head = ["head yaw", "head pitch", "head roll"].map((what, i) =>
+      step(angleCode(base.head[i]), d.head[i], -ANGLE_MAX, ANGLE_MAX, what));
+  }
+  if (d.wrinkle != null) {
+    out.wrinkle = step(wrinkleCode(base.wrinkle), d.wrinkle, 0, 255, "wrinkle") / WEIGHT_SCALE;
+  }
   return out;
 }

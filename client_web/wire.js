@@ -9,7 +9,12 @@
 //
 // Version 1 writes slots and counts as u8 (slots 0..127); version 2 writes them as varints
 // and extends an entry's slot byte with an escape (SPEC.md 2, 4.2), which leaves every v1
-// message with slots below 127 and counts below 128 byte for byte the same.
+// message with slots below 127 and counts below 128 byte for byte the same. Version 3
+// lets a RoomFrame entry carry its fields as delta nibbles against the receiver's state
+// (mask bit 7 = DELTA, SPEC.md 4.4): such an entry is {slot, delta} instead of
+// {slot, fields}, where delta holds wire codes, not values: {expressions: [step],
+// eyes: [l, r] (absolute codes 0..15), gaze: [dx, dy], gaze_speed: d, head: [dy, dp, dr],
+// wrinkle: d}, every step in -8..7 (quant.applyDelta turns base + delta into fields).
 import { LocalProtocolError, RemoteProtocolError } from "./errors.js";
 import {
   angleCode, EYELID_SCALE, eyelidCode, expressionCodes, GAZE_SCALE, gazeCode,
@@ -29,7 +34,10 @@ export const GAZE = 0x08;
 export const GAZE_SPEED = 0x10;
 export const HEAD = 0x20;
 export const WRINKLE = 0x40;
-export const RESERVED = 0x80;
+export const RESERVED = 0x80; // v1, v2: must be 0
+/** v3, RoomFrame entries only: the payload is delta nibbles (SPEC.md 4.4). */
+export const DELTA = 0x80;
+export const DELTA_VERSION = 3;
 export const REPEAT_MASK = 0x80;
 export const MAXU32 = 0xffffffff;
 
@@ -42,6 +50,7 @@ export class Reader {
     this.pos = 0;
     this.wide = version >= 2; // v2: varint slots and counts
     this.maxSlots = maxSlots(version);
+    this.deltas = version >= DELTA_VERSION; // v3: RoomFrame entries may be deltas
   }
 
   u8(what) {
@@ -269,10 +278,14 @@ export function encodeFields(f) {
   return [mask, w.bytes];
 }
 
+// One message for bit 7 wherever it may not be: in v1/v2 it is the reserved bit, in v3
+// it is DELTA outside a RoomFrame (a StateUpdate, a Snapshot); the text names both, as
+// the v1 vectors look for the one and the v3 vectors for the other.
+const deltaOutside = (mask) => new RemoteProtocolError(
+  `delta entry outside a v3 RoomFrame (mask 0x${hex2(mask)}): reserved field-mask bit set`);
+
 export function readFields(r, mask) {
-  if (mask & RESERVED) {
-    throw new RemoteProtocolError(`reserved field-mask bit set in mask 0x${hex2(mask)}`);
-  }
+  if (mask & RESERVED) throw deltaOutside(mask);
   if (mask === 0) throw new RemoteProtocolError("empty field mask: an entry must carry a field");
   const f = {};
   const form = mask & EXPR_FORM;
@@ -323,9 +336,121 @@ export function readFields(r, mask) {
   return f;
 }
 
+/** A signed step as a nibble (two's complement). */
+function stepNibble(x, what) {
+  if (!Number.isInteger(x) || x < -8 || x > 7) {
+    throw new LocalProtocolError(`delta ${what} ${x} is not in -8..7`);
+  }
+  return x & 0x0f;
+}
+
+/** The `n` values of a delta field, checked to be a list of that length. */
+function deltaList(x, n, what) {
+  if (!Array.isArray(x) || x.length !== n) {
+    throw new LocalProtocolError(`delta ${what} must be a list of ${n}, not ${JSON.stringify(x)}`);
+  }
+  return x;
+}
+
+/** [mask (with DELTA), nibble payload bytes] of delta `d` (SPEC.md 4.4): nibbles in
+ * mask-bit order, two to a byte, low nibble first, an odd count padded with a 0. */
+export function encodeDelta(d) {
+  let mask = DELTA;
+  const nib = [];
+  if (d.expressions != null) {
+    const n = Array.isArray(d.expressions) ? d.expressions.length : -1;
+    if (n !== 1 && n !== 2) {
+      throw new LocalProtocolError(`a delta carries 1 or 2 expression steps, not ${n}`);
+    }
+    mask |= n;
+    for (const x of d.expressions) nib.push(stepNibble(x, "expression step"));
+  }
+  if (d.eyes != null) {
+    mask |= EYES;
+    for (const e of deltaList(d.eyes, 2, "eyes")) {
+      // Eyelids are absolute codes: 16 levels fit a nibble, no base needed.
+      if (!Number.isInteger(e) || e < 0 || e > 15) {
+        throw new LocalProtocolError(`delta eyelid code ${e} is not in 0..15`);
+      }
+      nib.push(e);
+    }
+  }
+  if (d.gaze != null) {
+    mask |= GAZE;
+    for (const x of deltaList(d.gaze, 2, "gaze")) nib.push(stepNibble(x, "gaze step"));
+  }
+  if (d.gaze_speed != null) {
+    mask |= GAZE_SPEED;
+    nib.push(stepNibble(d.gaze_speed, "gaze speed step"));
+  }
+  if (d.head != null) {
+    mask |= HEAD;
+    for (const x of deltaList(d.head, 3, "head")) nib.push(stepNibble(x, "head step"));
+  }
+  if (d.wrinkle != null) {
+    mask |= WRINKLE;
+    nib.push(stepNibble(d.wrinkle, "wrinkle step"));
+  }
+  if (mask === DELTA) throw new LocalProtocolError("a delta entry must carry a field");
+  if (nib.length % 2) nib.push(0);
+  const bytes = [];
+  for (let i = 0; i < nib.length; i += 2) bytes.push(nib[i] | (nib[i + 1] << 4));
+  return [mask, bytes];
+}
+
+/** How many nibbles a delta entry with `mask` carries (expression form 1 or 2 = steps). */
+export function deltaNibbles(mask) {
+  return (mask & EXPR_FORM) + (mask & EYES ? 2 : 0) + (mask & GAZE ? 2 : 0) +
+    (mask & GAZE_SPEED ? 1 : 0) + (mask & HEAD ? 3 : 0) + (mask & WRINKLE ? 1 : 0);
+}
+
+const signedNibble = (x) => (x > 7 ? x - 16 : x);
+
+export function readDelta(r, mask) {
+  if ((mask & EXPR_FORM) === EXPR_COUNTED) {
+    // A step per current pair needs a pair count both sides already agree on: 1 or 2.
+    throw new RemoteProtocolError(
+      `delta entry with counted expressions (mask 0x${hex2(mask)}): deltas take 1 or 2`);
+  }
+  if (mask === DELTA) throw new RemoteProtocolError("empty field mask: an entry must carry a field");
+  const n = deltaNibbles(mask);
+  const nib = [];
+  for (const b of r.take((n + 1) >> 1, "delta payload")) nib.push(b & 0x0f, b >> 4);
+  if (n % 2 && nib.pop()) {
+    throw new RemoteProtocolError("non-canonical delta: the pad nibble is not 0");
+  }
+  let pos = 0;
+  const take = (k) => {
+    pos += k;
+    return nib.slice(pos - k, pos);
+  };
+  const steps = (k) => take(k).map(signedNibble);
+  const d = {};
+  const form = mask & EXPR_FORM;
+  if (form) d.expressions = steps(form);
+  if (mask & EYES) d.eyes = take(2); // absolute codes, unsigned
+  if (mask & GAZE) d.gaze = steps(2);
+  if (mask & GAZE_SPEED) d.gaze_speed = steps(1)[0];
+  if (mask & HEAD) d.head = steps(3);
+  if (mask & WRINKLE) d.wrinkle = steps(1)[0];
+  return d;
+}
+
+/** [mask, payload] of an entry: absolute {slot, fields} or, where `deltas` allows it
+ * (a v3 RoomFrame), {slot, delta}. */
+function entryPayload(e, deltas) {
+  if (e.delta == null) return encodeFields(e.fields);
+  if (!deltas) {
+    throw new LocalProtocolError(`delta entry for slot ${e.slot} outside a v3 RoomFrame`);
+  }
+  return encodeDelta(e.delta);
+}
+
 /** Entries by ascending slot; an entry whose mask equals the previous one's sets
- * REPEAT_MASK in its slot byte instead of repeating the mask. */
-export function writeEntries(w, entries, version = 2) {
+ * REPEAT_MASK in its slot byte instead of repeating the mask (DELTA included, so a room
+ * of delta entries still pays one mask byte). `deltas`: {slot, delta} entries are allowed
+ * (a v3 RoomFrame). */
+export function writeEntries(w, entries, version = 2, deltas = false) {
   const sorted = [...entries].sort((a, b) => a.slot - b.slot);
   let prevSlot = -1;
   let prevMask = -1;
@@ -334,7 +459,7 @@ export function writeEntries(w, entries, version = 2) {
     if (e.slot === prevSlot) {
       throw new LocalProtocolError(`slot ${e.slot} has two entries in one message`);
     }
-    const [mask, payload] = encodeFields(e.fields);
+    const [mask, payload] = entryPayload(e, deltas);
     if (mask === 0) throw new LocalProtocolError(`entry for slot ${e.slot} has no fields`);
     writeEntrySlot(w, e.slot, mask === prevMask, version);
     if (mask !== prevMask) w.u8(mask);
@@ -344,7 +469,8 @@ export function writeEntries(w, entries, version = 2) {
   }
 }
 
-export function readEntries(r, n) {
+/** `n` entries; `deltas`: delta entries are allowed (a v3 RoomFrame). */
+export function readEntries(r, n, deltas = false) {
   const entries = [];
   let prevSlot = -1;
   let prevMask = -1;
@@ -365,7 +491,12 @@ export function readEntries(r, n) {
           " (set the repeat flag instead)");
       }
     }
-    entries.push({ slot, fields: readFields(r, mask) });
+    if (mask & DELTA) {
+      if (!deltas) throw deltaOutside(mask);
+      entries.push({ slot, delta: readDelta(r, mask) });
+    } else {
+      entries.push({ slot, fields: readFields(r, mask) });
+    }
     prevSlot = slot;
     prevMask = mask;
   }

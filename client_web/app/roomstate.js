@@ -2,7 +2,10 @@
 // full target Fields), the slots this connection drives, and frame sequencing. It applies
 // Roster, Snapshot and RoomFrame messages as SPEC.md 5.2-5.4 says (leaves, then joins,
 // then updates; only the next seq of the same epoch; otherwise one SnapshotRequest and
-// nothing applied until the Snapshot), and says what changed.
+// nothing applied until the Snapshot), and says what changed. A v3 delta entry applies to
+// the slot's state as of the previous frame, after this frame's leaves and joins; one that
+// does not apply means this client lost sync, and the frame goes the way of a gap (4.4).
+import { applyDelta, DeltaMismatch } from "../quant.js";
 import { isNext } from "../sequence.js";
 
 export const DEFAULT_FIELDS = Object.freeze({
@@ -76,11 +79,9 @@ export class RoomState {
     }
     if (msg.type !== "room_frame" || !this.synced) return out;
     if (this.awaitingSnapshot) return out;
-    if (!isNext(this.epoch, this.seq, msg.epoch, msg.seq)) {
-      this.awaitingSnapshot = true;
-      out.requestSnapshot = true;
-      return out;
-    }
+    if (!isNext(this.epoch, this.seq, msg.epoch, msg.seq)) return this.lostSync(out);
+    const next = this.entryFields(msg);
+    if (!next) return this.lostSync(out); // nothing of this frame is applied
     this.seq = msg.seq;
     for (const slot of msg.leaves) {
       if (this.members.delete(slot)) out.left.push(slot);
@@ -89,12 +90,43 @@ export class RoomState {
       this.members.set(j.slot, { slot: j.slot, avatarId: j.avatar_id, fields: { ...DEFAULT_FIELDS } });
       out.joined.push(j.slot);
     }
-    for (const e of msg.updates) {
-      const m = this.members.get(e.slot);
-      if (!m) continue;
-      m.fields = mergeFields(m.fields, e.fields);
-      out.updated.push(e.slot);
+    for (const [slot, fields] of next) {
+      this.members.get(slot).fields = fields; // the same member object (room.js seat checks it)
+      out.updated.push(slot);
     }
+    return out;
+  }
+
+  /** slot -> full fields after each of the frame's updates, computed before anything is
+   * applied (a delta that does not apply drops the whole frame), against each slot's
+   * state after the frame's leaves and joins; null when some delta does not apply. */
+  entryFields(msg) {
+    const joined = new Set(msg.joins.map((j) => j.slot));
+    const left = new Set(msg.leaves);
+    const next = new Map();
+    for (const e of msg.updates) {
+      const held = joined.has(e.slot) ? DEFAULT_FIELDS
+        : left.has(e.slot) ? null : this.members.get(e.slot)?.fields;
+      if (!held) continue; // not a member (as before v3: nothing to update)
+      let fields = e.fields;
+      if (e.delta) {
+        try {
+          fields = applyDelta(held, e.delta);
+        } catch (err) {
+          if (!(err instanceof DeltaMismatch)) throw err;
+          return null;
+        }
+      }
+      next.set(e.slot, mergeFields(held, fields));
+    }
+    return next;
+  }
+
+  /** A gap in the frames or a delta that does not apply: keep the targets we have, drop
+   * frames until a Snapshot, and ask for it once (SPEC.md 5.4). */
+  lostSync(out) {
+    this.awaitingSnapshot = true;
+    out.requestSnapshot = true;
     return out;
   }
 }

@@ -2,7 +2,7 @@
 // RoomFrame's bytes are split by what each entry costs on the wire (slot byte, mask byte
 // unless repeated, payload), with the frame's header and websocket framing shared
 // equally by the avatars it carries, so the per-avatar figures add up to the total.
-import { encodeFields, SLOT_ESCAPE } from "../wire.js";
+import { encodeDelta, encodeFields, SLOT_ESCAPE } from "../wire.js";
 
 /** Websocket framing of a server -> client message of n payload bytes (unmasked). */
 export const wsOverhead = (n) => (n < 126 ? 2 : n < 65536 ? 4 : 10);
@@ -10,12 +10,13 @@ export const wsOverhead = (n) => (n < 126 ? 2 : n < 65536 ? 4 : 10);
 const varintLength = (n) => (n < 128 ? 1 : 1 + varintLength(Math.floor(n / 128)));
 
 /** slot -> bytes of a decoded RoomFrame or Snapshot's entries (the rest is shared);
- * protocol v2 (slots from 127 take an escape and a varint). */
+ * protocol v2/v3 (slots from 127 take an escape and a varint; v3 delta entries count
+ * their nibble payload, and their mask with DELTA for the repeat flag). */
 export function entryBytes(entries) {
   const out = new Map();
   let prevMask = -1;
   for (const e of entries) {
-    const [mask, payload] = encodeFields(e.fields);
+    const [mask, payload] = e.delta ? encodeDelta(e.delta) : encodeFields(e.fields);
     const slotBytes = e.slot < SLOT_ESCAPE ? 1 : 1 + varintLength(e.slot - SLOT_ESCAPE);
     out.set(e.slot, slotBytes + (mask === prevMask ? 0 : 1) + payload.length);
     prevMask = mask;

@@ -1,4 +1,4 @@
-// The JS codec against protocol/vectors/codec_valid.json and codec_invalid.json: every
+// The JS codec against protocol/vectors/codec_*valid.json and codec_*invalid.json: every
 // valid vector both ways, byte for byte; every strict prefix fails as truncated; any
 // trailing byte fails; every invalid vector fails with its close code and error text.
 import assert from "node:assert/strict";
@@ -11,17 +11,20 @@ import { CloseCode, LocalProtocolError, RemoteProtocolError } from "../errors.js
 import { quantiseFields } from "../quant.js";
 import { bytesToHex, hexToBytes, loadJSON, ROOT } from "./vectors.mjs";
 
-// Version 1 vectors, and version 2's where the protocol has them (each file says which).
+// Version 1 vectors, and version 2's and 3's where the protocol has them (each file says
+// which; v3's pin delta entries, {slot, delta} with integer codes).
 const FILES = [["codec_valid.json", "codec_invalid.json"]];
-if (existsSync(join(ROOT, "protocol", "vectors", "codec_v2_valid.json"))) {
-  FILES.push(["codec_v2_valid.json", "codec_v2_invalid.json"]);
+for (const v of [2, 3]) {
+  if (existsSync(join(ROOT, "protocol", "vectors", `codec_v${v}_valid.json`))) {
+    FILES.push([`codec_v${v}_valid.json`, `codec_v${v}_invalid.json`]);
+  }
 }
 const sets = FILES.map(([v, i]) => [loadJSON("protocol", "vectors", v), loadJSON("protocol", "vectors", i)]);
 const [valid] = sets[0];
 
 test("the vector files are not empty and say their version", () => {
   for (const [v, i] of sets) {
-    assert.ok([1, 2].includes(v.version), `version ${v.version}`);
+    assert.ok([1, 2, 3].includes(v.version), `version ${v.version}`);
     assert.equal(i.version, v.version);
     assert.ok(v.vectors.length >= 5 && i.vectors.length >= 5);
   }

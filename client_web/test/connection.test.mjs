@@ -1,5 +1,6 @@
-// The websocket shell with a fake WebSocket: Hello first with the newest version, a step
-// down on 4426, backoff retries on a drop, and no retry after a fatal close.
+// The websocket shell with a fake WebSocket: Hello first with the newest version (3), a
+// step down on each 4426 (to 2, then 1), backoff retries on a drop, and no retry after a
+// fatal close.
 import assert from "node:assert/strict";
 import { test } from "node:test";
 
@@ -20,7 +21,8 @@ class FakeSocket {
   send(x) {
     this.sent.push(x);
   }
-  close() {
+  close(code, reason) {
+    this.closed = { code, reason };
     this.readyState = 3;
   }
   drop(code, reason = "") {
@@ -36,26 +38,34 @@ const tick = () => new Promise((ok) => setTimeout(ok, 0));
 
 function make() {
   const statuses = [];
+  const binary = [];
   const conn = new Connection({
     wsUrl: "ws://h/ws", getToken: async () => "tok", claims: () => [],
-    onStatus: (s) => statuses.push(s),
+    onStatus: (s) => statuses.push(s), onBinary: (msg) => binary.push(msg),
   });
-  return { conn, statuses };
+  return { conn, statuses, binary };
 }
 
-test("hello first, then a step down to v1 when the server answers 4426", async () => {
+// SPEC.md 4.4's example: a RoomFrame of four delta entries (mask bit 7).
+const DELTA_FRAME = Uint8Array.from(
+  "84012d0000ac04ffff0f8104ffff0f8204ffff0f8304ffff0f".match(/../g), (h) => parseInt(h, 16));
+
+test("hello first with v3, then a step down to v2 and v1 on each 4426", async () => {
   FakeSocket.all = [];
   const { conn } = make();
   conn.start();
   await tick();
   const first = JSON.parse(FakeSocket.all[0].sent[0]);
   assert.equal(first.type, "hello");
-  assert.equal(first.version, 2);
+  assert.equal(first.version, 3);
   assert.equal(FakeSocket.all[0].url, "ws://h/ws?token=tok");
-  FakeSocket.all[0].drop(4426, "version 2 not spoken");
-  await tick();
-  await tick();
-  assert.equal(JSON.parse(FakeSocket.all[1].sent[0]).version, 1);
+  for (const [i, older] of [[0, 2], [1, 1]]) {
+    FakeSocket.all[i].drop(4426, `version ${older + 1} not spoken`);
+    await tick();
+    await tick();
+    assert.equal(JSON.parse(FakeSocket.all[i + 1].sent[0]).version, older);
+    assert.equal(conn.version, older, "binary messages use the version the Hello said");
+  }
   conn.stop();
 });
 
@@ -76,4 +86,29 @@ test("a fatal close stops with its message; a drop retries", async () => {
   assert.equal(b.statuses.at(-1).state, "waiting");
   assert.ok(b.conn.timer, "a retry is scheduled");
   b.conn.stop();
+});
+
+test("a v3 connection takes delta frames; a v2 one closes with 4400 on them", async () => {
+  FakeSocket.all = [];
+  const { conn, binary } = make();
+  conn.start();
+  await tick();
+  FakeSocket.all[0].onmessage({ data: DELTA_FRAME.buffer.slice(0) });
+  assert.deepStrictEqual(binary[0].updates[0], { slot: 0, delta: { eyes: [4, 0], gaze: [-1, -1], head: [-1, -1, -1] } });
+  assert.equal(FakeSocket.all[0].closed, undefined);
+  FakeSocket.all[0].drop(4426); // now speak v2
+  await tick();
+  await tick();
+  const v2 = FakeSocket.all[1];
+  assert.equal(JSON.parse(v2.sent[0]).version, 2);
+  const quiet = console.error;
+  console.error = () => {};
+  try {
+    v2.onmessage({ data: DELTA_FRAME.buffer.slice(0) });
+  } finally {
+    console.error = quiet;
+  }
+  assert.equal(v2.closed?.code, 4400, "delta entry outside a v3 RoomFrame");
+  assert.equal(binary.length, 1);
+  conn.stop();
 });
