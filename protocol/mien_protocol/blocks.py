@@ -8,7 +8,8 @@ would produce for the decoded messages.
 
 A block's parts are six byte strings or None, in mask-bit order: expressions (its form is
 implied by the length: 2 bytes = one pair, 4 = two pairs, otherwise the counted form),
-eyes, gaze, gaze speed, head, wrinkle."""
+eyes, gaze, gaze speed, head, wrinkle. A v3 server also keeps each avatar's full state as
+parts and writes a block as a delta against them (``delta_block``, SPEC.md 4.4)."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from .errors import LocalProtocolError, RemoteProtocolError
 from .messages import DEFAULT_FIELDS, Fields, Join, StateUpdate, max_slots
 from .sequence import SEQ_MODULUS
 from .wire import (
+    DELTA,
     EXPR_COUNTED,
     EXPR_FORM,
     EYES,
@@ -158,6 +160,68 @@ def merge(older: bytes, newer: bytes) -> bytes:
         if part is not None:
             p[i] = part
     return join(p)
+
+
+#: The parts of DEFAULT_BLOCK: the state of a slot that never sent anything.
+DEFAULT_PARTS: Parts = parts(DEFAULT_BLOCK)
+
+
+def overlay(state: Parts, block: bytes) -> None:
+    """Write the fields ``block`` carries into the full state ``state`` (in place)."""
+    for i, part in enumerate(parts(block)):
+        if part is not None:
+            state[i] = part
+
+
+def delta_block(state: Parts, block: bytes) -> bytes | None:
+    """``block`` as a v3 delta block (SPEC.md 4.4: mask with DELTA, nibble payload) against
+    the full state ``state`` the receivers hold, or None when a field does not fit (a step
+    beyond -8..7; expressions counted, or with other ids than the state's)."""
+    mask = block[0]
+    form = mask & EXPR_FORM
+    nib: list[int] = []
+    pos = 1
+    if form:
+        old = state[0]
+        size = 2 * form
+        if form == EXPR_COUNTED or old is None or len(old) != size:
+            return None
+        for k in range(0, size, 2):
+            if block[pos + k] != old[k]:
+                return None
+            d = block[pos + k + 1] - old[k + 1]
+            if not -8 <= d <= 7:
+                return None
+            nib.append(d & 0x0F)
+        pos += size
+    if mask & EYES:
+        b = block[pos]
+        nib.append(b & 0x0F)
+        nib.append(b >> 4)
+        pos += 1
+    for bit, i, n, signed in _DELTA_FIELDS:
+        if mask & bit:
+            old = state[i]
+            assert old is not None
+            for k in range(n):
+                # i8 codes: x ^ 0x80 maps -128..127 onto 0..255 in order
+                d = (block[pos + k] ^ 0x80) - (old[k] ^ 0x80) if signed else block[pos + k] - old[k]
+                if not -8 <= d <= 7:
+                    return None
+                nib.append(d & 0x0F)
+            pos += n
+    if len(nib) % 2:
+        nib.append(0)
+    return bytes((mask | DELTA,)) + bytes(nib[k] | nib[k + 1] << 4 for k in range(0, len(nib), 2))
+
+
+# (mask bit, part index, bytes, signed) of the fields a delta carries as steps after eyes
+_DELTA_FIELDS = (
+    (GAZE, 2, 2, True),
+    (GAZE_SPEED, 3, 1, False),
+    (HEAD, 4, 3, True),
+    (WRINKLE, 5, 1, False),
+)
 
 
 def _check_seq(epoch: int, seq: int) -> None:

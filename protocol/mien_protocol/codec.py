@@ -14,8 +14,10 @@ from itertools import pairwise
 from .control import decode_control, encode_control
 from .errors import LocalProtocolError, RemoteProtocolError
 from .messages import (
+    DELTA_VERSION,
     AvatarEntry,
     BinaryMessage,
+    Delta,
     Join,
     Ping,
     Pong,
@@ -27,6 +29,7 @@ from .messages import (
 )
 from .sequence import SEQ_MODULUS
 from .wire import (
+    DELTA,
     U16,
     U32,
     Reader,
@@ -54,9 +57,9 @@ __all__ = [
     "room_frame_update_count",
 ]
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 #: Versions a server speaks; the Hello picks one for the connection (SPEC.md 1).
-SUPPORTED_VERSIONS = (1, 2)
+SUPPORTED_VERSIONS = (1, 2, 3)
 
 
 class Kind(IntEnum):
@@ -169,6 +172,8 @@ def encode(msg: BinaryMessage, version: int = PROTOCOL_VERSION) -> bytes:
         write_joins(out, msg.members, "members", version)
         members = {j.slot for j in msg.members}
         for e in msg.entries:
+            if isinstance(e.fields, Delta):
+                raise LocalProtocolError(f"snapshot entry for slot {e.slot} is a Delta")
             if e.slot not in members:
                 raise LocalProtocolError(f"snapshot entry for slot {e.slot}, not a member")
         write_count(out, len(msg.entries), version)
@@ -192,7 +197,10 @@ def decode(data: bytes, version: int = PROTOCOL_VERSION) -> BinaryMessage:
         msg = _decode_room_frame(r, first)
     elif first == Kind.STATE_UPDATE:
         b = r.slot("slot")
-        msg = StateUpdate(b, read_fields(r, r.u8("field mask")))
+        mask = r.u8("field mask")
+        if mask & DELTA and r.version >= DELTA_VERSION:
+            raise RemoteProtocolError(f"delta entry outside a v3 RoomFrame (mask 0x{mask:02x})")
+        msg = StateUpdate(b, read_fields(r, mask))
     elif first == Kind.SNAPSHOT:
         msg = _decode_snapshot(r)
     elif first == Kind.SNAPSHOT_REQUEST:
@@ -240,7 +248,7 @@ def _decode_room_frame(r: Reader, first: int) -> RoomFrame:
         joins = read_joins(r, "join")
         if not joins and not leaves:
             raise RemoteProtocolError("empty presence section: clear the presence flag")
-    updates = read_entries(r, n)
+    updates = read_entries(r, n, r.version >= DELTA_VERSION)
     if leaves:
         gone = set(leaves).difference(j.slot for j in joins)
         for e in updates:

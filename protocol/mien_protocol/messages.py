@@ -11,8 +11,10 @@ from dataclasses import dataclass, fields
 MAX_EXPRESSION_ID = 255
 #: Slots are 0..MAX_SLOTS-1 in protocol v1 (a u8 slot; 7 bits in an entry's slot byte).
 MAX_SLOTS = 128
-#: Slots are 0..MAX_SLOTS_V2-1 in protocol v2 (varint slots; SPEC.md 2).
+#: Slots are 0..MAX_SLOTS_V2-1 in protocol v2 and v3 (varint slots; SPEC.md 2).
 MAX_SLOTS_V2 = 4096
+#: The protocol version that adds delta entries to RoomFrames (SPEC.md 4.4).
+DELTA_VERSION = 3
 
 
 def max_slots(version: int) -> int:
@@ -86,15 +88,32 @@ DEFAULT_FIELDS = Fields(
 )
 
 
+@dataclass(frozen=True, slots=True)
+class Delta:
+    """v3 RoomFrame entries (SPEC.md 4.4): fields as steps of their wire codes against the
+    state the receiver holds; ``None`` = not present. ``expressions`` are the steps of the
+    receiver's current one or two weights (ascending ids; the ids stay), ``eyes`` the
+    (left, right) eyelid codes 0..15 themselves, every other value a step in -8..7 of the
+    field's code (``quant.apply_delta`` turns base + delta into fields)."""
+
+    expressions: tuple[int, ...] | None = None
+    eyes: tuple[int, int] | None = None
+    gaze: tuple[int, int] | None = None
+    gaze_speed: int | None = None
+    head: tuple[int, int, int] | None = None
+    wrinkle: int | None = None
+
+
 # -- binary messages ---------------------------------------------------------------------
 
 
 @dataclass(frozen=True, slots=True)
 class AvatarEntry:
-    """One avatar's (changed) fields inside a RoomFrame or Snapshot, addressed by slot."""
+    """One avatar's (changed) fields inside a RoomFrame or Snapshot, addressed by slot; in
+    a v3 RoomFrame the fields may come as a ``Delta``."""
 
     slot: int
-    fields: Fields
+    fields: Fields | Delta
 
 
 @dataclass(frozen=True, slots=True)

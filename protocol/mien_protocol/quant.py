@@ -8,10 +8,12 @@ from __future__ import annotations
 import math
 from typing import TypeVar, cast
 
-from .errors import LocalProtocolError
+from .errors import LocalProtocolError, RemoteProtocolError
 from .messages import (
+    DEFAULT_FIELDS,
     MAX_EXPRESSION_ID,
     AvatarEntry,
+    Delta,
     Fields,
     Message,
     RoomFrame,
@@ -108,8 +110,114 @@ def quantise_fields(f: Fields) -> Fields:
     )
 
 
+class DeltaMismatch(RemoteProtocolError):
+    """A delta entry that does not apply to the state this receiver holds (a code out of
+    range, another number of expressions): it has lost sync and resyncs (SPEC.md 4.4)."""
+
+
+DELTA_MIN, DELTA_MAX = -8, 7  # a signed nibble
+
+
+def _step(base: int, d: int, lo: int, hi: int, what: str) -> int:
+    q = base + d
+    if not lo <= q <= hi:
+        raise DeltaMismatch(f"{what} code {base} {d:+d} is out of {lo}..{hi}")
+    return q
+
+
+def apply_delta(base: Fields, d: Delta) -> Fields:
+    """The fields ``d`` stands for, applied to ``base`` (a full state, as decoded): only
+    the fields ``d`` carries, as an absolute entry would carry them. Raises DeltaMismatch
+    when it does not apply."""
+    full = DEFAULT_FIELDS.merge(base)
+    expressions = eyes = gaze = head = None
+    gaze_speed = wrinkle = None
+    if d.expressions is not None:
+        pairs = expression_codes(full.expressions or ())
+        if len(pairs) != len(d.expressions):
+            raise DeltaMismatch(
+                f"delta for {len(d.expressions)} expression weight(s), the state has {len(pairs)}"
+            )
+        expressions = tuple(
+            (eid, _step(q, dq, 1, 255, "expression weight") / WEIGHT_SCALE)
+            for (eid, q), dq in zip(pairs, d.expressions, strict=True)
+        )
+    if d.eyes is not None:
+        eyes = (d.eyes[0] / EYELID_SCALE, d.eyes[1] / EYELID_SCALE)
+    if d.gaze is not None:
+        g = full.gaze or (0.0, 0.0)
+        gaze = (
+            _step(gaze_code(g[0]), d.gaze[0], -127, 127, "gaze x") / GAZE_SCALE,
+            _step(gaze_code(g[1]), d.gaze[1], -127, 127, "gaze y") / GAZE_SCALE,
+        )
+    if d.gaze_speed is not None:
+        q = speed_code(full.gaze_speed if full.gaze_speed is not None else 0.0)
+        gaze_speed = _step(q, d.gaze_speed, 0, 255, "gaze speed") / SPEED_SCALE
+    if d.head is not None:
+        h = full.head or (0.0, 0.0, 0.0)
+        head = (
+            float(_step(angle_code(h[0]), d.head[0], -127, 127, "head yaw")),
+            float(_step(angle_code(h[1]), d.head[1], -127, 127, "head pitch")),
+            float(_step(angle_code(h[2]), d.head[2], -127, 127, "head roll")),
+        )
+    if d.wrinkle is not None:
+        q = wrinkle_code(full.wrinkle if full.wrinkle is not None else 0.0)
+        wrinkle = _step(q, d.wrinkle, 0, 255, "wrinkle") / WEIGHT_SCALE
+    return Fields(expressions, eyes, gaze, gaze_speed, head, wrinkle)
+
+
+def delta_of(base: Fields, new: Fields) -> Delta | None:
+    """``new`` (the fields an entry carries) as a Delta against the full state ``base``,
+    or None when some field does not fit (a step beyond -8..7, other expression ids, none
+    or more than two expressions): then the entry goes absolute."""
+    full = DEFAULT_FIELDS.merge(base)
+
+    def fits(*steps: int) -> bool:
+        return all(DELTA_MIN <= x <= DELTA_MAX for x in steps)
+
+    expressions = eyes = gaze = head = None
+    gaze_speed = wrinkle = None
+    if new.expressions is not None:
+        old = expression_codes(full.expressions or ())
+        cur = expression_codes(new.expressions)
+        if not 1 <= len(cur) <= 2 or [e for e, _ in old] != [e for e, _ in cur]:
+            return None
+        expressions = tuple(q - oq for (_, q), (_, oq) in zip(cur, old, strict=True))
+        if not fits(*expressions):
+            return None
+    if new.eyes is not None:
+        eyes = (eyelid_code(new.eyes[0]), eyelid_code(new.eyes[1]))
+    if new.gaze is not None:
+        g = full.gaze or (0.0, 0.0)
+        gaze = (gaze_code(new.gaze[0]) - gaze_code(g[0]), gaze_code(new.gaze[1]) - gaze_code(g[1]))
+        if not fits(*gaze):
+            return None
+    if new.gaze_speed is not None:
+        gaze_speed = speed_code(new.gaze_speed) - speed_code(full.gaze_speed or 0.0)
+        if not fits(gaze_speed):
+            return None
+    if new.head is not None:
+        h = full.head or (0.0, 0.0, 0.0)
+        head = (
+            angle_code(new.head[0]) - angle_code(h[0]),
+            angle_code(new.head[1]) - angle_code(h[1]),
+            angle_code(new.head[2]) - angle_code(h[2]),
+        )
+        if not fits(*head):
+            return None
+    if new.wrinkle is not None:
+        wrinkle = wrinkle_code(new.wrinkle) - wrinkle_code(full.wrinkle or 0.0)
+        if not fits(wrinkle):
+            return None
+    return Delta(expressions, eyes, gaze, gaze_speed, head, wrinkle)
+
+
+def _quantise_entry(fields: Fields | Delta) -> Fields | Delta:
+    return fields if isinstance(fields, Delta) else quantise_fields(fields)
+
+
 def _entries(entries: tuple[AvatarEntry, ...]) -> tuple[AvatarEntry, ...]:
-    return tuple(AvatarEntry(e.slot, quantise_fields(e.fields)) for e in sorted(entries, key=_slot))
+    return tuple(AvatarEntry(e.slot, _quantise_entry(e.fields)) for e in sorted(entries, key=_slot))
 
 
 def _slot(x: AvatarEntry) -> int:

@@ -11,12 +11,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .codec import PROTOCOL_VERSION, decode, encode
+from .codec import decode, encode
 from .errors import CloseCode, RemoteProtocolError
 from .messages import (
     DEFAULT_FIELDS,
     AvatarEntry,
     BinaryMessage,
+    Delta,
     Fields,
     Join,
     Ping,
@@ -37,9 +38,15 @@ VALID_FORMAT = (
     "[{slot, fields}]}. fields is an object whose keys are all optional (absent = field not "
     "present): expressions [[id, weight]], eyes [left, right], gaze [x, y], gaze_speed, "
     "head [yaw, pitch, roll] (degrees), wrinkle. Numbers are the decoded (dequantised) "
-    "values, exactly q/scale as IEEE doubles; compare numerically. Check both ways: "
+    "values, exactly q/scale as IEEE doubles; compare numerically.{delta} Check both ways: "
     "decode(hex) equals message, encode(message) equals hex; every strict prefix of hex must "
     "fail as truncated, and hex plus any trailing byte must fail."
+)
+DELTA_FORMAT = (
+    " From v3 a room_frame update may hold {slot, delta} instead of {slot, fields} (SPEC.md "
+    "4.4): delta has the same optional keys, as integer wire codes: expressions [steps], eyes "
+    "[left, right] (absolute codes 0..15), gaze [dx, dy], gaze_speed, head [dyaw, dpitch, "
+    "droll], wrinkle (steps -8..7)."
 )
 INVALID_FORMAT = (
     "mien binary protocol v{version} malformed inputs (protocol/SPEC.md). Each vector: name, hex, "
@@ -82,8 +89,40 @@ def fields_from_json(obj: dict[str, Any]) -> Fields:
     )
 
 
+def delta_to_json(d: Delta) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in ("expressions", "eyes", "gaze", "gaze_speed", "head", "wrinkle"):
+        v = getattr(d, name)
+        if v is not None:
+            out[name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def delta_from_json(obj: dict[str, Any]) -> Delta:
+    def ints(key: str) -> tuple[int, ...] | None:
+        v = obj.get(key)
+        return None if v is None else tuple(int(x) for x in v)
+
+    eyes, gaze, head = ints("eyes"), ints("gaze"), ints("head")
+    speed, wrinkle = obj.get("gaze_speed"), obj.get("wrinkle")
+    return Delta(
+        expressions=ints("expressions"),
+        eyes=None if eyes is None else (eyes[0], eyes[1]),
+        gaze=None if gaze is None else (gaze[0], gaze[1]),
+        gaze_speed=None if speed is None else int(speed),
+        head=None if head is None else (head[0], head[1], head[2]),
+        wrinkle=None if wrinkle is None else int(wrinkle),
+    )
+
+
+def _entry(e: AvatarEntry) -> dict[str, Any]:
+    if isinstance(e.fields, Delta):
+        return {"slot": e.slot, "delta": delta_to_json(e.fields)}
+    return {"slot": e.slot, "fields": fields_to_json(e.fields)}
+
+
 def _entries(entries: tuple[AvatarEntry, ...]) -> list[dict[str, Any]]:
-    return [{"slot": e.slot, "fields": fields_to_json(e.fields)} for e in entries]
+    return [_entry(e) for e in entries]
 
 
 def _joins(joins: tuple[Join, ...]) -> list[dict[str, Any]]:
@@ -119,8 +158,13 @@ def message_to_json(msg: BinaryMessage) -> dict[str, Any]:
 def message_from_json(obj: dict[str, Any]) -> BinaryMessage:
     """The binary message written as ``obj`` (the inverse of ``message_to_json``)."""
 
+    def entry(e: dict[str, Any]) -> AvatarEntry:
+        if "delta" in e:
+            return AvatarEntry(e["slot"], delta_from_json(e["delta"]))
+        return AvatarEntry(e["slot"], fields_from_json(e["fields"]))
+
     def entries(key: str) -> tuple[AvatarEntry, ...]:
-        return tuple(AvatarEntry(e["slot"], fields_from_json(e["fields"])) for e in obj[key])
+        return tuple(entry(e) for e in obj[key])
 
     def joins(key: str) -> tuple[Join, ...]:
         return tuple(Join(j["slot"], j["avatar_id"]) for j in obj[key])
@@ -300,6 +344,53 @@ INVALID_V2: list[tuple[str, str, CloseCode, str]] = [
 ]
 
 
+# Version 3 (SPEC.md 4.4): delta entries in RoomFrames. Every v2 vector holds in v3 too
+# (tests/protocol/test_protocol_vectors_v3.py checks that).
+_D_TRACK = Delta(eyes=(4, 0), gaze=(-1, -1), head=(-1, -1, -1))
+_D_FULL = Delta(expressions=(3, -2), eyes=(15, 15), gaze=(7, -8), head=(1, 0, -1), wrinkle=2)
+VALID_V3: list[tuple[str, BinaryMessage]] = [
+    ("room_frame_delta_tracking", RoomFrame(1, 45, (AvatarEntry(0, _D_TRACK),))),
+    (
+        "room_frame_delta_repeat_mask",
+        RoomFrame(1, 46, tuple(AvatarEntry(s, _D_TRACK) for s in (0, 1, 2, 130))),
+    ),
+    ("room_frame_delta_every_field", RoomFrame(2, 7, (AvatarEntry(3, _D_FULL),))),
+    (
+        "room_frame_delta_one_expression_and_speed",
+        RoomFrame(2, 8, (AvatarEntry(0, Delta(expressions=(-8,), gaze_speed=7)),)),
+    ),
+    (
+        "room_frame_delta_beside_absolute",
+        RoomFrame(
+            1,
+            47,
+            (
+                AvatarEntry(0, _D_TRACK),
+                AvatarEntry(1, _TRACKING),
+                AvatarEntry(2, Delta(wrinkle=-1)),
+            ),
+        ),
+    ),
+    (
+        "room_frame_delta_with_presence",
+        RoomFrame(1, 48, (AvatarEntry(4, Delta(gaze=(2, 3))),), (Join(4, "d"),), (9,)),
+    ),
+]
+INVALID_V3: list[tuple[str, str, CloseCode, str]] = [
+    ("delta_counted_expressions", "81010000" + "0083" + "00", _P, "counted expressions"),
+    ("delta_pad_nibble_not_zero", "81010000" + "0090" + "f0", _P, "pad nibble is not 0"),
+    ("delta_empty_mask", "81010000" + "0080", _P, "empty field mask"),
+    ("delta_truncated", "81010000" + "00ac" + "04ff", _P, "truncated message: expected delta"),
+    (
+        "delta_in_snapshot",
+        "01000000" + "01000161" + "01" + "00" + "88" + "00",
+        _P,
+        "outside a v3 RoomFrame",
+    ),
+    ("delta_in_state_update", "020088" + "00", _P, "outside a v3 RoomFrame"),
+]
+
+
 def _check_prefixes(name: str, data: bytes, version: int) -> None:
     for n in range(len(data)):
         try:
@@ -313,7 +404,7 @@ def _check_prefixes(name: str, data: bytes, version: int) -> None:
 
 def valid_document(version: int = 1) -> dict[str, Any]:
     vectors = []
-    for name, msg in VALID if version == 1 else VALID_V2:
+    for name, msg in {1: VALID, 2: VALID_V2, 3: VALID_V3}[version]:
         data = encode(msg, version)
         expected = quantise(msg)
         if decode(data, version) != expected:
@@ -321,7 +412,9 @@ def valid_document(version: int = 1) -> dict[str, Any]:
         _check_prefixes(name, data, version)
         vectors.append({"name": name, "hex": data.hex(), "message": message_to_json(expected)})
     return {
-        "format": VALID_FORMAT.replace("{version}", str(version)),
+        "format": VALID_FORMAT.replace("{version}", str(version)).replace(
+            "{delta}", DELTA_FORMAT if version >= 3 else ""
+        ),
         "version": version,
         "vectors": vectors,
     }
@@ -329,7 +422,7 @@ def valid_document(version: int = 1) -> dict[str, Any]:
 
 def invalid_document(version: int = 1) -> dict[str, Any]:
     vectors = []
-    for name, hexstr, code, fragment in INVALID if version == 1 else INVALID_V2:
+    for name, hexstr, code, fragment in {1: INVALID, 2: INVALID_V2, 3: INVALID_V3}[version]:
         try:
             decode(bytes.fromhex(hexstr), version)
         except RemoteProtocolError as exc:
@@ -349,8 +442,10 @@ def invalid_document(version: int = 1) -> dict[str, Any]:
 FILES: dict[str, tuple[Callable[[int], dict[str, Any]], int]] = {
     "codec_valid.json": (valid_document, 1),
     "codec_invalid.json": (invalid_document, 1),
-    f"codec_v{PROTOCOL_VERSION}_valid.json": (valid_document, PROTOCOL_VERSION),
-    f"codec_v{PROTOCOL_VERSION}_invalid.json": (invalid_document, PROTOCOL_VERSION),
+    "codec_v2_valid.json": (valid_document, 2),
+    "codec_v2_invalid.json": (invalid_document, 2),
+    "codec_v3_valid.json": (valid_document, 3),
+    "codec_v3_invalid.json": (invalid_document, 3),
 }
 
 

@@ -13,7 +13,7 @@ import struct
 from itertools import pairwise
 
 from .errors import LocalProtocolError, RemoteProtocolError
-from .messages import MAX_AVATAR_ID_LENGTH, AvatarEntry, Fields, Join, max_slots
+from .messages import MAX_AVATAR_ID_LENGTH, AvatarEntry, Delta, Fields, Join, max_slots
 from .quant import (
     EYELID_SCALE,
     GAZE_SCALE,
@@ -35,7 +35,9 @@ GAZE = 0x08
 GAZE_SPEED = 0x10
 HEAD = 0x20
 WRINKLE = 0x40
-RESERVED = 0x80
+RESERVED = 0x80  # v1, v2: must be 0
+#: v3, RoomFrame entries only: the payload is delta nibbles (SPEC.md 4.4).
+DELTA = 0x80
 #: In an entry's slot byte: this entry reuses the previous entry's mask (no mask byte).
 REPEAT_MASK = 0x80
 #: v2, in an entry's slot byte: slot 127 or above; a varint (slot - 127) follows.
@@ -51,11 +53,12 @@ U32 = struct.Struct("<I")
 class Reader:
     """A cursor over one message; every read names what it expected, for error text."""
 
-    __slots__ = ("data", "max_slots", "pos", "wide")
+    __slots__ = ("data", "max_slots", "pos", "version", "wide")
 
     def __init__(self, data: bytes, version: int = 2) -> None:
         self.data = data
         self.pos = 0
+        self.version = version
         self.wide = version >= 2  # v2: varint slots and counts
         self.max_slots = max_slots(version)
 
@@ -290,6 +293,95 @@ def read_fields(r: Reader, mask: int) -> Fields:
     return Fields(expressions, eyes, gaze, gaze_speed, head, wrinkle)
 
 
+def _nibble(x: int, what: str) -> int:
+    if type(x) is not int or not -8 <= x <= 7:
+        raise LocalProtocolError(f"delta {what} {x!r} is not in -8..7")
+    return x & 0x0F
+
+
+def encode_delta(d: Delta) -> tuple[int, bytes]:
+    """The field mask (with DELTA) and nibble payload of ``d`` (SPEC.md 4.4)."""
+    mask = DELTA
+    nib: list[int] = []
+    if d.expressions is not None:
+        n = len(d.expressions)
+        if n not in (1, 2):
+            raise LocalProtocolError(f"a delta carries 1 or 2 expression steps, not {n}")
+        mask |= n
+        nib += (_nibble(x, "expression step") for x in d.expressions)
+    if d.eyes is not None:
+        mask |= EYES
+        for e in d.eyes:
+            if type(e) is not int or not 0 <= e <= 15:
+                raise LocalProtocolError(f"delta eyelid code {e!r} is not in 0..15")
+            nib.append(e)
+    if d.gaze is not None:
+        mask |= GAZE
+        nib += (_nibble(x, "gaze step") for x in d.gaze)
+    if d.gaze_speed is not None:
+        mask |= GAZE_SPEED
+        nib.append(_nibble(d.gaze_speed, "gaze speed step"))
+    if d.head is not None:
+        mask |= HEAD
+        nib += (_nibble(x, "head step") for x in d.head)
+    if d.wrinkle is not None:
+        mask |= WRINKLE
+        nib.append(_nibble(d.wrinkle, "wrinkle step"))
+    if mask == DELTA:
+        raise LocalProtocolError("a delta entry must carry a field")
+    if len(nib) % 2:
+        nib.append(0)
+    return mask, bytes(nib[i] | nib[i + 1] << 4 for i in range(0, len(nib), 2))
+
+
+def delta_nibbles(mask: int) -> int:
+    """How many nibbles a delta entry with ``mask`` carries."""
+    return (
+        (mask & EXPR_FORM)
+        + (2 if mask & EYES else 0)
+        + (2 if mask & GAZE else 0)
+        + (1 if mask & GAZE_SPEED else 0)
+        + (3 if mask & HEAD else 0)
+        + (1 if mask & WRINKLE else 0)
+    )
+
+
+def read_delta(r: Reader, mask: int) -> Delta:
+    if mask & EXPR_FORM == EXPR_COUNTED:
+        raise RemoteProtocolError(
+            f"delta entry with counted expressions (mask 0x{mask:02x}): deltas take 1 or 2"
+        )
+    if mask == DELTA:
+        raise RemoteProtocolError("empty field mask: an entry must carry a field")
+    n = delta_nibbles(mask)
+    raw = r.take((n + 1) // 2, "delta payload")
+    nib = []
+    for b in raw:
+        nib.append(b & 0x0F)
+        nib.append(b >> 4)
+    if n % 2 and nib.pop():
+        raise RemoteProtocolError("non-canonical delta: the pad nibble is not 0")
+    signed = [x - 16 if x > 7 else x for x in nib]
+    pos = 0
+
+    def take(k: int) -> list[int]:
+        nonlocal pos
+        pos += k
+        return signed[pos - k : pos]
+
+    form = mask & EXPR_FORM
+    expressions = tuple(take(form)) if form else None
+    eyes: tuple[int, int] | None = None
+    if mask & EYES:
+        eyes = (nib[pos], nib[pos + 1])
+        pos += 2
+    gaze = (lambda g: (g[0], g[1]))(take(2)) if mask & GAZE else None
+    gaze_speed = take(1)[0] if mask & GAZE_SPEED else None
+    head = (lambda h: (h[0], h[1], h[2]))(take(3)) if mask & HEAD else None
+    wrinkle = take(1)[0] if mask & WRINKLE else None
+    return Delta(expressions, eyes, gaze, gaze_speed, head, wrinkle)
+
+
 def write_entries(
     out: bytearray, entries: tuple[AvatarEntry, ...] | list[AvatarEntry], version: int = 2
 ) -> None:
@@ -301,7 +393,12 @@ def write_entries(
         check_slot(e.slot, version)
         if e.slot == prev_slot:
             raise LocalProtocolError(f"slot {e.slot} has two entries in one message")
-        mask, payload = encode_fields(e.fields)
+        if isinstance(e.fields, Delta):
+            if version < 3:
+                raise LocalProtocolError(f"a delta entry (slot {e.slot}) needs protocol v3")
+            mask, payload = encode_delta(e.fields)
+        else:
+            mask, payload = encode_fields(e.fields)
         if mask == 0:
             raise LocalProtocolError(f"entry for slot {e.slot} has no fields")
         write_entry_slot(out, e.slot, mask == prev_mask, version)
@@ -319,7 +416,8 @@ def _unsorted(entries: tuple[AvatarEntry, ...] | list[AvatarEntry]) -> bool:
     return any(a.slot > b.slot for a, b in pairwise(entries))
 
 
-def read_entries(r: Reader, n: int) -> tuple[AvatarEntry, ...]:
+def read_entries(r: Reader, n: int, deltas: bool = False) -> tuple[AvatarEntry, ...]:
+    """``n`` entries; ``deltas``: delta entries are allowed (a v3 RoomFrame)."""
     entries = []
     prev_slot = -1
     prev_mask = -1
@@ -338,6 +436,11 @@ def read_entries(r: Reader, n: int) -> tuple[AvatarEntry, ...]:
                     f"non-canonical entry: mask 0x{mask:02x} repeats the previous entry's"
                     " (set the repeat flag instead)"
                 )
-        entries.append(AvatarEntry(slot, read_fields(r, mask)))
+        if mask & DELTA and deltas:
+            entries.append(AvatarEntry(slot, read_delta(r, mask)))
+        else:
+            if mask & DELTA and r.version >= 3:  # before v3 it is the reserved bit
+                raise RemoteProtocolError(f"delta entry outside a v3 RoomFrame (mask 0x{mask:02x})")
+            entries.append(AvatarEntry(slot, read_fields(r, mask)))
         prev_slot, prev_mask = slot, mask
     return tuple(entries)

@@ -33,8 +33,8 @@ def _ids(vs: list[dict[str, Any]]) -> list[str]:
     return [v["name"] for v in vs]
 
 
-def test_version_2_is_spoken_and_1_still_is() -> None:
-    assert PROTOCOL_VERSION == V and SUPPORTED_VERSIONS == (1, 2)
+def test_version_2_and_1_are_still_spoken() -> None:
+    assert PROTOCOL_VERSION == 3 and SUPPORTED_VERSIONS == (1, 2, 3)
 
 
 @pytest.mark.parametrize("vector", VALID, ids=_ids(VALID))
