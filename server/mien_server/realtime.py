@@ -34,6 +34,7 @@ from mien_protocol.codec import SUPPORTED_VERSIONS, decode, decode_control, enco
 from mien_protocol.control import MAX_CONTROL_SIZE
 from mien_protocol.errors import CloseCode, ProtocolError
 from mien_protocol.messages import (
+    DELTA_VERSION,
     ErrorMessage,
     Hello,
     Ping,
@@ -169,14 +170,20 @@ class RoomRuntime:
             if first is not None:
                 m.flush_delay.observe(self.loop.time() - first)
             if flush.updates:
-                m.avatar_bytes.observe(len(flush.frame) / flush.updates)
+                m.avatar_bytes.observe(len(flush.frame_for(DELTA_VERSION)) / flush.updates)
 
     def deliver(self, flush: Flush | None) -> None:
         """One pass over the members: the framed frame to every up-to-date member that
         can take it now, the Roster/Snapshot path to the others."""
         room = self.room
-        framed = frame(flush.frame) if flush is not None else b""
-        size = len(flush.frame) if flush is not None else 0
+        framed = framed_v3 = b""
+        size = size_v3 = 0
+        if flush is not None:
+            framed = framed_v3 = frame(flush.frame)
+            size = size_v3 = len(flush.frame)
+            if flush.frame_v3:
+                framed_v3 = frame(flush.frame_v3)
+                size_v3 = len(flush.frame_v3)
         sent = skipped = 0
         current = room.current_roster()
         for conn, member in list(room.members.items()):
@@ -189,8 +196,12 @@ class RoomRuntime:
                 and member.roster_seen >= current
                 and conn.transport is not None
             ):
-                conn.send_framed(framed)
-                sent += size
+                if member.version >= DELTA_VERSION:
+                    conn.send_framed(framed_v3)
+                    sent += size_v3
+                else:
+                    conn.send_framed(framed)
+                    sent += size
                 continue
             payloads = room.deliver(conn, flush, writable)
             if payloads:

@@ -6,11 +6,14 @@ frame is due; ``flush`` encodes ONE RoomFrame that every up-to-date member recei
 
 State travels as field blocks (``mien_protocol.blocks``: the wire bytes of a mask and its
 payload): an update is merged per field on the bytes and copied into the frame, never
-decoded to floats and re-encoded.
+decoded to floats and re-encoded. Each avatar's full state is kept as block parts; for
+members speaking v3 the frame is encoded a second time with each entry written as a delta
+against that state where it fits (SPEC.md 4.4), which every up-to-date member holds.
 
 Invariants:
-- ``view`` and the state log are the room as of frame (epoch, seq): what a Snapshot
-  carries. ``seats``, ``_joined``, ``_left`` and ``pending`` are what later frames change.
+- ``view`` and ``_state`` are the room as of frame (epoch, seq): what a Snapshot
+  carries, and the base every delta in the next frame is taken against. ``seats``,
+  ``_joined``, ``_left`` and ``pending`` are what later frames change.
 - A slot freed by a leave is not reused until that leave has been flushed, so a frame
   never carries a leave and a join for the same slot.
 - Presence (joins, leaves) goes out together with a new Roster, at most once per
@@ -21,7 +24,8 @@ Invariants:
   current frame is marked ``behind`` and later gets one Snapshot (the newest state of each
   avatar), never a backlog of frames.
 - A member speaking protocol v1 keeps the room within v1's slots (0..126, the slots whose
-  bytes v1 and v2 share), so one encoding serves every member.
+  bytes v1 and v2 share), so one encoding serves every v1 and v2 member; v3 members get
+  a second one (the same frame with delta entries), made only while such a member is in.
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from dataclasses import dataclass, field
 from mien_protocol import blocks
 from mien_protocol.codec import PROTOCOL_VERSION, encode_control
 from mien_protocol.errors import CloseCode
-from mien_protocol.messages import MAX_SLOTS_V2, Fields, Join, Member, Roster
+from mien_protocol.messages import DELTA_VERSION, MAX_SLOTS_V2, Fields, Join, Member, Roster
 from mien_protocol.sequence import next_seq
 from mien_protocol.wire import Reader, read_fields
 
@@ -42,7 +46,6 @@ V1_SLOTS = 127  # slots 0..126: the ones v1 and v2 write alike (SPEC.md 2)
 # Every membership change sends every member the whole Roster, O(N) bytes to N members:
 # presence is published no more often than keeps that under this many bytes a second.
 ROSTER_BYTES_PER_S = 16e6
-_FOLD_AT = 64  # state log length at which it is folded into one block
 
 
 class RoomError(Exception):
@@ -88,34 +91,19 @@ class MemberState:
 
 @dataclass(frozen=True, slots=True)
 class Flush:
-    """One frame: its bytes (the same for every member) and what went into it."""
+    """One frame: its bytes for v1/v2 members (``frame``) and for v3 members
+    (``frame_v3``: delta entries where they fit; ``frame`` itself while no v3 member is
+    in), each the same for every member of that version, and what went into it."""
 
     seq: int
     frame: bytes
     updates: int  # avatar entries in the frame
     joins: int
     leaves: int
+    frame_v3: bytes = b""
 
-
-def fold(log: list[bytes]) -> bytes:
-    """The state a list of blocks adds up to (oldest first; the first one is full): per
-    field the newest block that carries it. Reads only the blocks that contribute."""
-    newest = log[-1]
-    need = 0x7D & ~blocks.presence(newest[0])
-    if not need:
-        return newest
-    p = blocks.parts(newest)
-    for b in reversed(log[:-1]):
-        have = blocks.presence(b[0]) & need
-        if have:
-            bp = blocks.parts(b)
-            for i, bit in enumerate((1, 4, 8, 16, 32, 64)):
-                if have & bit:
-                    p[i] = bp[i]
-            need &= ~have
-            if not need:
-                break
-    return blocks.join(p)
+    def frame_for(self, version: int) -> bytes:
+        return self.frame_v3 if version >= DELTA_VERSION and self.frame_v3 else self.frame
 
 
 class Room:
@@ -141,7 +129,7 @@ class Room:
         self.driver: dict[int, Hashable] = {}  # slot -> member driving it
         self.by_avatar: dict[str, int] = {}
         self.view: dict[int, str] = {}  # slot -> avatar id, as of frame seq
-        self._log: dict[int, list[bytes]] = {}  # slot -> state blocks, as of frame seq
+        self._state: dict[int, blocks.Parts] = {}  # slot -> full state parts, as of frame seq
         self.pending: dict[int, bytes] = {}  # slot -> block of fields changed since then
         self._joined: set[int] = set()
         self._left: set[int] = set()
@@ -150,6 +138,7 @@ class Room:
         self._published_at = -1e18
         self.behind = 0  # members marked behind (they need a Snapshot)
         self.v1_members = 0
+        self.v3_members = 0  # members that take delta frames
         self._snapshot: bytes | None = None
         self._roster_base: dict[int, str] = {}  # protocol version -> roster, driven = []
         self._roster_bytes = 0  # size of the last Roster built
@@ -196,6 +185,8 @@ class Room:
         member = MemberState(version=version)
         self.members[key] = member
         self.behind += 1
+        if version >= DELTA_VERSION:
+            self.v3_members += 1
         displaced: list[Hashable] = []
         free.reverse()
         for avatar_id, assets in wanted:
@@ -224,6 +215,8 @@ class Room:
             self.behind -= 1
         if member.version < 2:
             self.v1_members -= 1
+        if member.version >= DELTA_VERSION:
+            self.v3_members -= 1
         for slot in member.driven:
             self._unseat(slot)
         if member.driven:
@@ -301,12 +294,9 @@ class Room:
         return read_fields(Reader(block[1:]), block[0])
 
     def state_block(self, slot: int) -> bytes:
-        log = self._log.get(slot)
-        if log is None:
-            return blocks.DEFAULT_BLOCK
-        if len(log) > 1:
-            log[:] = [fold(log)]
-        return log[0]
+        """The full state of ``slot`` as of the last frame, as a block."""
+        state = self._state.get(slot)
+        return blocks.DEFAULT_BLOCK if state is None else blocks.join(state)
 
     def has_work(self) -> bool:
         """Anything for the next frame: changes to send, or members waiting to catch up."""
@@ -337,7 +327,7 @@ class Room:
             pending.clear()
             for s in leaves:
                 del self.view[s]
-                self._log.pop(s, None)
+                self._state.pop(s, None)
             for j in joins:
                 self.view[j.slot] = j.avatar_id
             self._joined.clear()
@@ -361,25 +351,38 @@ class Room:
             return None
         seq = next_seq(self.seq)
         frame = blocks.encode_room_frame_blocks(self.epoch, seq, ready, section)
-        logs = self._log
-        default = blocks.DEFAULT_BLOCK
-        for s, b in ready:
-            log = logs.get(s)
-            if log is None:
-                logs[s] = [default, b]
-            else:
-                log.append(b)
-                if len(log) >= _FOLD_AT:
-                    log[:] = [fold(log)]
+        states = self._state
+        default = blocks.DEFAULT_PARTS
+        overlay = blocks.overlay
+        frame_v3 = b""
+        if self.v3_members:
+            delta_block = blocks.delta_block
+            entries: list[tuple[int, bytes]] = []
+            for s, b in ready:
+                state = states.get(s)
+                if state is None:
+                    state = states[s] = list(default)
+                d = delta_block(state, b)
+                entries.append((s, b if d is None else d))
+                overlay(state, b)
+            frame_v3 = blocks.encode_room_frame_blocks(
+                self.epoch, seq, entries, section, DELTA_VERSION
+            )
+        else:
+            for s, b in ready:
+                state = states.get(s)
+                if state is None:
+                    state = states[s] = list(default)
+                overlay(state, b)
         self.seq = seq
         self._snapshot = None
-        return Flush(seq, frame, len(ready), len(joins), len(leaves))
+        return Flush(seq, frame, len(ready), len(joins), len(leaves), frame_v3)
 
     def snapshot(self) -> bytes:
         """The room as of frame (epoch, seq), encoded once per frame and shared."""
         if self._snapshot is None:
             entries = []
-            for s in sorted(self._log):
+            for s in sorted(self._state):
                 b = self.state_block(s)
                 if b != blocks.DEFAULT_BLOCK:
                     entries.append((s, b))
@@ -431,7 +434,7 @@ class Room:
             self.behind -= 1
             out.append(self.snapshot())
         elif flush is not None:
-            out.append(flush.frame)
+            out.append(flush.frame_for(member.version))
         return out
 
     def resync(self, key: Hashable) -> None:

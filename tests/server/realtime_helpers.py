@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import json
 import os
 import subprocess
@@ -24,7 +25,17 @@ from fastapi import FastAPI, Response
 from websockets.asyncio.client import ClientConnection, connect
 
 from mien_protocol.codec import PROTOCOL_VERSION, decode, decode_control, encode_control
-from mien_protocol.messages import Hello, Roster, Snapshot
+from mien_protocol.messages import (
+    DEFAULT_FIELDS,
+    AvatarEntry,
+    Delta,
+    Fields,
+    Hello,
+    RoomFrame,
+    Roster,
+    Snapshot,
+)
+from mien_protocol.quant import apply_delta
 from mien_server.auth import sign
 from mien_server.directory import AvatarInfo, RoomInfo
 from mien_server.realtime import Realtime
@@ -184,14 +195,44 @@ class Client:
     snapshot: Snapshot
     epoch: int = 0
     seq: int = 0
+    state: dict[int, Fields] = field(default_factory=dict)  # slot -> full state held
+
+    def __post_init__(self) -> None:
+        self._hold(self.snapshot)
+
+    def _hold(self, msg: Any) -> Any:
+        """Keep the room state and give RoomFrames back with every delta entry (protocol
+        v3) replaced by the absolute fields it stands for, so tests read values."""
+        if isinstance(msg, Snapshot):
+            got = {e.slot: e.fields for e in msg.entries}
+            self.state = {
+                j.slot: DEFAULT_FIELDS.merge(got.get(j.slot, Fields()))  # type: ignore[arg-type]
+                for j in msg.members
+            }
+        elif isinstance(msg, RoomFrame):
+            for s in msg.leaves:
+                self.state.pop(s, None)
+            for j in msg.joins:
+                self.state[j.slot] = DEFAULT_FIELDS
+            updates = []
+            for e in msg.updates:
+                f = e.fields
+                base = self.state.get(e.slot, DEFAULT_FIELDS)
+                if isinstance(f, Delta):
+                    f = apply_delta(base, f)
+                self.state[e.slot] = base.merge(f)
+                updates.append(AvatarEntry(e.slot, f))
+            msg = dataclasses.replace(msg, updates=tuple(updates))
+        return msg
 
     async def binary(self, timeout: float = 2.0) -> Any:
-        """The next binary message, decoded (text messages are skipped)."""
+        """The next binary message, decoded (text messages are skipped); RoomFrames come
+        with absolute entries (see ``_hold``)."""
         deadline = time.monotonic() + timeout
         while True:
             raw = await asyncio.wait_for(self.ws.recv(), max(0.01, deadline - time.monotonic()))
             if isinstance(raw, bytes):
-                return decode(raw)
+                return self._hold(decode(raw))
 
 
 async def join(

@@ -92,7 +92,7 @@ def test_a_member_that_cannot_take_a_frame_gets_one_snapshot_later() -> None:
         room.update("alice", 0, Fields(gaze=(i / 50, 0.0)))
         f = room.flush()
         assert f is not None
-        assert room.deliver("alice", f, True) == [f.frame]
+        assert room.deliver("alice", f, True) == [f.frame_v3]
         assert room.deliver("slow", f, False) == []  # skipped, nothing queued
     assert room.behind == 1
     room.join("carol", [("c", ())])  # membership changes while slow is behind
@@ -106,7 +106,7 @@ def test_a_member_that_cannot_take_a_frame_gets_one_snapshot_later() -> None:
     assert room.behind == 1  # carol has not had her first delivery yet
     room.update("alice", 0, Fields(wrinkle=1.0))
     f = room.flush()
-    assert f is not None and room.deliver("slow", f, True) == [f.frame]
+    assert f is not None and room.deliver("slow", f, True) == [f.frame_v3]
 
 
 def test_takeover_keeps_the_slot_and_names_the_displaced_member() -> None:
@@ -160,18 +160,18 @@ def test_presence_is_published_with_the_roster_at_most_once_per_interval() -> No
     room.deliver("alice", None, True)
     f = room.flush(now=10.0)  # the first change after a quiet spell goes out at once
     assert f is not None and f.joins == 1
-    assert room.deliver("alice", f, True) == [f.frame]  # her roster already had it
+    assert room.deliver("alice", f, True) == [f.frame_v3]  # her roster already had it
     room.update("alice", 0, Fields(gaze=(0.5, 0.0)))
     room.join("bob", [("b", ())])
     room.update("bob", 1, Fields(gaze=(0.1, 0.0)))
     f = room.flush(now=10.1)  # too soon: alice's update goes, bob waits unannounced
     assert f is not None and (f.joins, f.updates) == (0, 1)
-    assert room.deliver("alice", f, True) == [f.frame]  # no roster yet
+    assert room.deliver("alice", f, True) == [f.frame_v3]  # no roster yet
     room.join("carol", [("c", ())])
     f = room.flush(now=10.6)
     assert f is not None and (f.joins, f.updates) == (2, 1)
     roster, data = room.deliver("alice", f, True)
-    assert isinstance(roster, str) and '"driven":[0]' in roster and data is f.frame
+    assert isinstance(roster, str) and '"driven":[0]' in roster and data is f.frame_v3
     msg = decode(f.frame)
     assert isinstance(msg, RoomFrame) and [j.avatar_id for j in msg.joins] == ["b", "c"]
 
