@@ -77,27 +77,36 @@ def meeting(
     yield from heapq.merge(expressions(), gazes(), blinks(), key=lambda e: e.t)
 
 
-def continuous(seed: int = 0, *, tick_hz: float = 30.0, full: bool = False) -> Iterator[Event]:
-    """Every tick, eyelids, gaze and head pose change (SPEC.md §8's continuous script;
-    gaze speed never does). With ``full``, the expression blend and wrinkle change every
-    tick too (v1 cannot carry that within 250 B/s, see SPEC.md §8)."""
+def continuous(
+    seed: int = 0, *, tick_hz: float = 30.0, tracking_only: bool = False
+) -> Iterator[Event]:
+    """Every tick, every tracked field changes: a two-expression blend, eyelids, gaze
+    (smooth pursuit with a saccade every 1.5-3 s), head pose and wrinkle — what a face
+    tracker at ``tick_hz`` sends. Gaze speed is the avatar's setting (how fast its eyes
+    converge), sent with the first event only. ``tracking_only``: eyelids, gaze and head
+    alone (``continuous-tracking``)."""
     rnd = random.Random(seed)
-    phase = [rnd.uniform(0, 2 * math.pi) for _ in range(6)]
+    phase = [rnd.uniform(0, 2 * math.pi) for _ in range(8)]
+    freq = (0.4, 0.3, 0.45, 0.3, 0.2, 0.25, 0.25, 0.2)
+    saccade_at = rnd.uniform(1.5, 3.0)
+    fix = (0.0, 0.0)  # where the current saccade landed
     for k in itertools.count():
         t = k / tick_hz
-        s = [
-            math.sin(2 * math.pi * f * t + p)
-            for f, p in zip((0.4, 0.7, 0.5, 0.3, 0.2, 0.25), phase, strict=True)
-        ]
+        s = [math.sin(2 * math.pi * f * t + p) for f, p in zip(freq, phase, strict=True)]
+        if t >= saccade_at:
+            saccade_at = t + rnd.uniform(1.5, 3.0)
+            fix = (rnd.uniform(-0.3, 0.3), rnd.uniform(-0.2, 0.2))
         lid = 0.5 + 0.45 * s[0]
         f = Fields(
             eyes=(lid, lid),
-            gaze=(0.7 * s[1], 0.4 * s[2]),
+            gaze=(fix[0] + 0.5 * s[1], fix[1] + 0.25 * s[2]),
             head=(20 * s[3], 10 * s[4], 8 * s[5]),
         )
-        if full:
-            a = 0.5 + 0.49 * s[3]
-            f = f.merge(Fields(expressions=((2, 1 - a), (4, a)), wrinkle=0.5 + 0.49 * s[4]))
+        if not tracking_only:
+            a = 0.5 + 0.45 * s[6]
+            f = f.merge(Fields(expressions=((2, 1 - a), (4, a)), wrinkle=0.5 + 0.45 * s[7]))
+        if k == 0:
+            f = f.merge(Fields(gaze_speed=12.0))
         yield Event(t, f)
 
 

@@ -14,13 +14,14 @@ from typing import TypeVar
 
 from mien_protocol.messages import (
     DEFAULT_FIELDS,
+    Delta,
     Fields,
     Member,
     RoomFrame,
     Roster,
     Snapshot,
 )
-from mien_protocol.quant import quantise_fields
+from mien_protocol.quant import DeltaMismatch, apply_delta, quantise_fields
 from mien_protocol.sequence import is_next
 
 
@@ -63,7 +64,8 @@ class RoomView:
         """Replace everything with the Snapshot: the next frame must be its seq + 1."""
         self.changed.update(self.members)  # slots that go are changes too
         self.members = {j.slot: j.avatar_id for j in snap.members}
-        entries = {e.slot: e.fields for e in snap.entries}
+        # a Snapshot's entries are absolute (the decoder refuses deltas there)
+        entries = {e.slot: e.fields for e in snap.entries if isinstance(e.fields, Fields)}
         self.targets = {s: DEFAULT_FIELDS.merge(entries.get(s, Fields())) for s in self.members}
         self.epoch, self.seq = snap.epoch, snap.seq
         self.synced = True
@@ -76,11 +78,18 @@ class RoomView:
             self.synced = False
             self.gaps += 1
             return Outcome.GAP
-        self.apply(frame)
+        try:
+            self.apply(frame)
+        except DeltaMismatch:
+            # a delta that does not fit what we hold: we lost sync (SPEC.md 4.4)
+            self.synced = False
+            self.gaps += 1
+            return Outcome.GAP
         return Outcome.APPLIED
 
     def apply(self, frame: RoomFrame) -> None:
-        """Leaves, then joins, then updates (SPEC 5.2), without the sequence check."""
+        """Leaves, then joins, then updates (SPEC 5.2), without the sequence check; a delta
+        entry applies to the state held (DeltaMismatch when it cannot)."""
         for s in frame.leaves:
             self.members.pop(s, None)
             self.targets.pop(s, None)
@@ -92,7 +101,8 @@ class RoomView:
         for e in frame.updates:
             old = self.targets.get(e.slot)
             if old is not None:
-                self.targets[e.slot] = old.merge(e.fields)
+                f = e.fields
+                self.targets[e.slot] = old.merge(apply_delta(old, f) if isinstance(f, Delta) else f)
                 self.changed.add(e.slot)
         self.epoch, self.seq = frame.epoch, frame.seq
 

@@ -69,7 +69,7 @@ export function installTestHook(getFace, extra = {}) {
             if (received !== null) return;
             for (const e of msg.updates ?? msg.entries ?? []) {
               const m = v.state.members.get(e.slot);
-              if (m?.avatarId === avatarId && (e.fields.expressions ?? []).some(([i]) => i === id)) {
+              if (m?.avatarId === avatarId && (e.fields?.expressions ?? []).some(([i]) => i === id)) {
                 received = clock();
                 slot = e.slot;
               }

@@ -30,14 +30,19 @@ def test_meeting_rates_with_jitter() -> None:
     assert first_minute(meeting(seed=3)) == ev and first_minute(meeting(seed=4)) != ev
 
 
-def test_continuous_changes_tracking_fields_every_tick() -> None:
-    ev = list(itertools.islice(continuous(seed=1), 90))
-    assert [round(e.t * 30) for e in ev] == list(range(90))
+def test_continuous_changes_every_tracked_field_every_tick() -> None:
+    ev = list(itertools.islice(continuous(seed=1), 300))
+    assert [round(e.t * 30) for e in ev] == list(range(300))
+    assert ev[0].fields.gaze_speed == 12.0  # a setting: sent once
     for a, b in itertools.pairwise(ev):
         assert a.fields.gaze != b.fields.gaze and a.fields.head != b.fields.head
         assert a.fields.eyes != b.fields.eyes and b.fields.gaze_speed is None
-    full = next(continuous(full=True))
-    assert full.fields.expressions and full.fields.wrinkle is not None
+        assert a.fields.expressions != b.fields.expressions and a.fields.wrinkle != b.fields.wrinkle
+    # smooth pursuit plus saccades: most ticks move gaze a few codes, a few jump
+    steps = [abs(b.fields.gaze[0] - a.fields.gaze[0]) * 127 for a, b in itertools.pairwise(ev)]  # type: ignore[index]
+    assert max(steps) > 20 and sorted(steps)[len(steps) // 2] < 5
+    tracking = next(continuous(tracking_only=True))
+    assert tracking.fields.expressions is None and tracking.fields.wrinkle is None
 
 
 def test_timeline_file_compiles_blinks_and_loops(tmp_path: Path) -> None:

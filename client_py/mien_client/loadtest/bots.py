@@ -59,6 +59,7 @@ class Bot:
     sock: socket.socket
     room: int
     record: bool  # note probe arrivals
+    held: dict[int, list[int]] = field(default_factory=dict)  # probe slot -> gaze codes
     avatars: list[Avatar] = field(default_factory=list)
     rx: bytearray = field(default_factory=bytearray)
     out: bytearray = field(default_factory=bytearray)
@@ -72,8 +73,8 @@ def _script(name: str, seed: int, tick_hz: float) -> Iterator[Event]:
         return meeting(seed)
     if name == "continuous":
         return continuous(seed, tick_hz=tick_hz)
-    if name == "continuous-full":
-        return continuous(seed, tick_hz=tick_hz, full=True)
+    if name == "continuous-tracking":
+        return continuous(seed, tick_hz=tick_hz, tracking_only=True)
     raise ValueError(f"unknown script {name!r}")
 
 
@@ -311,16 +312,17 @@ class Worker:
                 break
             op = buf[pos] & 0x0F
             msgs += 1
+            data = op == 0x2 or (op == 0x1 and self.cfg["target"] == "naive")
             if measuring:
                 st["ws_bytes"] += head + n
-                if op == 0x2 or (op == 0x1 and self.cfg["target"] == "naive"):
+                if data:
                     # only the payload's first bytes are looked at
-                    payload = bytes(buf[pos + head : pos + head + min(n, 64)])
-                    st["updates"] += counts(payload)
-                    if bot.record:
-                        full = payload if n <= 64 else bytes(buf[pos + head : stop])
-                        for slot, k in probe(full, self.probes):
-                            self.recv_log.append((bot.room, slot, k, now))
+                    st["updates"] += counts(bytes(buf[pos + head : pos + head + min(n, 64)]))
+            if data and bot.record:  # always: a probe's gaze may come as deltas
+                arrivals = probe(bytes(buf[pos + head : stop]), self.probes, bot.held)
+                if measuring:
+                    for slot, k in arrivals:
+                        self.recv_log.append((bot.room, slot, k, now))
             if op == 0x9 and n < 126:  # a ping: answer it, as RFC 6455 asks
                 bot.out += bytes((0x8A, 0x80 | n, 0, 0, 0, 0)) + bytes(buf[pos + head : stop])
             elif op == 0x8:

@@ -32,7 +32,7 @@ from mien_client.loadtest import report, setup
 from mien_client.loadtest.wire import TARGETS
 
 LIMITS = {"rooms": 64, "avatars": 2000, "clients": 4000, "duration": 300.0}
-SCRIPTS = ("meeting", "continuous", "continuous-full")
+SCRIPTS = ("meeting", "continuous", "continuous-tracking")
 LOOPBACK = {"127.0.0.1", "localhost", "::1"}
 
 

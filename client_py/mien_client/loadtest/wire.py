@@ -1,11 +1,14 @@
-"""What the load-test bots put on the wire and read back, per target: mien (protocol v2
-StateUpdates and RoomFrames), the naive FastAPI relay (one JSON text message per update)
-and the plain ``websockets`` broadcaster (a 13-byte binary state per update). Each target
-gets the same script events; ``Target.counts`` tells how many avatar updates a received
-message holds (from its header only), ``Target.probe`` reads a probe avatar's counter.
+"""What the load-test bots put on the wire and read back, per target: mien (protocol v3
+StateUpdates and RoomFrames, delta entries included), the naive FastAPI relay (one JSON
+text message per update) and the plain ``websockets`` broadcaster (a 13-byte binary
+state per update). Each target gets the same script events; ``Target.counts`` tells how
+many avatar updates a received message holds (from its header only), ``Target.probe``
+reads a probe avatar's counter.
 
 A probe's counter k travels in its gaze: x = (k mod 255) - 127, y = (k div 255 mod 255) -
-127, in gaze codes (65025 values, minutes at 30 Hz)."""
+127, in gaze codes (65025 values, minutes at 30 Hz). In mien's v3 frames a probe's gaze
+mostly arrives as a delta (the counter steps by one), so a receiver that notes probes
+holds each probe's gaze codes (``held``), from its Snapshots, joins and every frame."""
 
 from __future__ import annotations
 
@@ -94,11 +97,64 @@ def mien_counts(payload: bytes) -> int:
     return n
 
 
-def mien_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
-    """(probe slot, counter) for each probe (slots below ``probes``) updated in a
-    RoomFrame without presence; [] otherwise."""
+def _nibble(data: bytes, start: int, i: int) -> int:
+    v = data[start + i // 2] >> (4 * (i % 2)) & 0x0F
+    return v - 16 if v > 7 else v
+
+
+def _delta_size(mask: int) -> int:
+    nibbles = (
+        (mask & 3)
+        + (2 if mask & 4 else 0)
+        + (2 if mask & 8 else 0)
+        + (1 if mask & 16 else 0)
+        + (3 if mask & 32 else 0)
+        + (1 if mask & 64 else 0)
+    )
+    return (nibbles + 1) // 2
+
+
+def _gaze_offset(data: bytes, pos: int, mask: int) -> int:
+    form = mask & 3
+    return pos + (1 + 2 * data[pos] if form == 3 else 2 * form) + (1 if mask & 4 else 0)
+
+
+def _snapshot_gazes(payload: bytes, probes: int, held: dict[int, list[int]]) -> None:
+    """Reset ``held`` to the probes' gaze codes in a Snapshot."""
+    pos = _varint(payload, 1)[1] + 2  # epoch, seq
+    members, pos = _varint(payload, pos)
+    held.clear()
+    for _ in range(members):
+        slot, pos = _varint(payload, pos)
+        if slot < probes:
+            held[slot] = [0, 0]
+        pos += 1 + payload[pos]
+    entries, pos = _varint(payload, pos)
+    mask = 0
+    for _ in range(entries):
+        b = payload[pos]
+        slot = b & 0x7F
+        if slot >= probes or slot == 0x7F:
+            break
+        pos += 1
+        if not b & 0x80:
+            mask = payload[pos]
+            pos += 1
+        if mask & 8:
+            x, y = struct.unpack_from("<bb", payload, _gaze_offset(payload, pos, mask))
+            held[slot] = [x, y]
+        pos += _entry_size(payload, pos, mask)
+
+
+def mien_probe(payload: bytes, probes: int, held: dict[int, list[int]]) -> list[tuple[int, int]]:
+    """(probe slot, counter) for each probe (slots below ``probes``) whose gaze a RoomFrame
+    updates, absolute or as a delta against ``held`` (probe slot -> gaze codes, kept
+    up to date here from Snapshots, joins, leaves and entries)."""
     first = payload[0]
-    if first & 0xC0 != 0x80:
+    if first == 0x01:
+        _snapshot_gazes(payload, probes, held)
+        return []
+    if not first & 0x80:
         return []
     n = first & 0x3F
     pos = 1
@@ -106,6 +162,17 @@ def mien_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
         extra, pos = _varint(payload, 1)
         n += extra
     pos = _varint(payload, pos)[1] + 2  # epoch, seq
+    if first & 0x40:  # presence: leaves, then joins (a joined slot starts at gaze 0, 0)
+        count, pos = _varint(payload, pos)
+        for _ in range(count):
+            slot, pos = _varint(payload, pos)
+            held.pop(slot, None)
+        count, pos = _varint(payload, pos)
+        for _ in range(count):
+            slot, pos = _varint(payload, pos)
+            if slot < probes:
+                held[slot] = [0, 0]
+            pos += 1 + payload[pos]
     out: list[tuple[int, int]] = []
     mask = 0
     for _ in range(n):
@@ -117,13 +184,21 @@ def mien_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
         if not b & 0x80:
             mask = payload[pos]
             pos += 1
-        size = _entry_size(payload, pos, mask)
+        if mask & 0x80:  # a delta entry (SPEC.md 4.4): gaze nibbles follow expressions, eyes
+            if mask & 8:
+                h = held.get(slot)
+                if h is not None:
+                    i = (mask & 3) + (2 if mask & 4 else 0)
+                    h[0] += _nibble(payload, pos, i)
+                    h[1] += _nibble(payload, pos, i + 1)
+                    out.append((slot, gaze_counter(h[0], h[1])))
+            pos += _delta_size(mask)
+            continue
         if mask & 8:
-            form = mask & 3
-            off = pos + (1 + 2 * payload[pos] if form == 3 else 2 * form) + (1 if mask & 4 else 0)
-            x, y = struct.unpack_from("<bb", payload, off)
+            x, y = struct.unpack_from("<bb", payload, _gaze_offset(payload, pos, mask))
+            held[slot] = [x, y]
             out.append((slot, gaze_counter(x, y)))
-        pos += size
+        pos += _entry_size(payload, pos, mask)
     return out
 
 
@@ -156,7 +231,7 @@ def naive_counts(payload: bytes) -> int:
     return 1
 
 
-def naive_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
+def naive_probe(payload: bytes, probes: int, held: dict[int, list[int]]) -> list[tuple[int, int]]:
     # b'{"slot":N,' with N a digit below 10 (probes are the first few slots)
     if len(payload) > 10 and payload[9] == 0x2C and payload[8] - 48 < probes:
         obj = json.loads(payload)
@@ -202,7 +277,7 @@ def ws13_counts(payload: bytes) -> int:
     return 1
 
 
-def ws13_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
+def ws13_probe(payload: bytes, probes: int, held: dict[int, list[int]]) -> list[tuple[int, int]]:
     if len(payload) == 13 and payload[0] < probes and payload[1] == 0:
         x, y = struct.unpack_from("<bb", payload, 6)
         return [(payload[0], gaze_counter(x, y))]
@@ -213,7 +288,7 @@ def ws13_probe(payload: bytes, probes: int) -> list[tuple[int, int]]:
 class Target:
     name: str
     counts: Callable[[bytes], int]
-    probe: Callable[[bytes, int], list[tuple[int, int]]]
+    probe: Callable[[bytes, int, dict[int, list[int]]], list[tuple[int, int]]]
 
 
 TARGET = {
