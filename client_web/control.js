@@ -1,9 +1,11 @@
 // The rare control messages as JSON text frames (SPEC.md "Control messages"; mirrors
-// protocol/mien_protocol/control.py): Hello, Roster and Error. Decoding checks the shape
-// strictly, names the offending field, and ignores unknown keys.
+// protocol/mien_protocol/control.py): Hello, Roster, RosterUpdate (v3) and Error.
+// Decoding checks the shape strictly, names the offending field, and ignores unknown keys.
 //   {type: "hello", version, token, claims: [{avatar_id, owner_token}]}
 //   {type: "roster", version, room, members: [{slot, avatar_id, assets: {name: url}}],
 //    driven: [slot], expression_library}
+//   {type: "roster_update", version, room, members: [...as in a roster], left: [slot],
+//    expression_library}
 //   {type: "error", code, reason}
 import { CloseCode, LocalProtocolError, RemoteProtocolError } from "./errors.js";
 import { MAX_AVATAR_ID_LENGTH, MAX_SLOTS, MAX_SLOTS_V2 } from "./wire.js";
@@ -69,21 +71,28 @@ function hello(o) {
   return { type: "hello", version: o.integer("version", 0, 0xffff), token: o.string("token"), claims };
 }
 
-function roster(o) {
+/** A Roster's or RosterUpdate's `members` (`where` names the message in errors): each slot
+ * listed once, assets a map of names to URL strings. */
+function memberList(o, where) {
   const seen = new Set();
-  const members = o.array("members", MAX_SLOTS_V2).map((item, i) => {
-    const m = new Obj(item, `roster.members[${i}]`);
+  return o.array("members", MAX_SLOTS_V2).map((item, i) => {
+    const m = new Obj(item, `${where}.members[${i}]`);
     const slot = m.integer("slot", 0, MAX_SLOTS_V2 - 1);
-    if (seen.has(slot)) throw new RemoteProtocolError(`roster.members[${i}]: slot ${slot} listed twice`);
+    if (seen.has(slot)) throw new RemoteProtocolError(`${where}.members[${i}]: slot ${slot} listed twice`);
     seen.add(slot);
     const assets = m.get("assets");
     if (assets === null || typeof assets !== "object" || Array.isArray(assets) ||
         !Object.values(assets).every((v) => typeof v === "string" && v.length <= MAX_STRING_LENGTH)) {
       throw new RemoteProtocolError(
-        `roster.members[${i}]: field 'assets' must map names to URL strings`);
+        `${where}.members[${i}]: field 'assets' must map names to URL strings`);
     }
     return { slot, avatar_id: m.avatarId("avatar_id"), assets: { ...assets } };
   });
+}
+
+function roster(o) {
+  const members = memberList(o, "roster");
+  const seen = new Set(members.map((m) => m.slot));
   const driven = o.array("driven", MAX_SLOTS_V2).map((s) => {
     if (!Number.isInteger(s) || !seen.has(s)) {
       throw new RemoteProtocolError(`roster: driven slot ${JSON.stringify(s)} is not a member's slot`);
@@ -100,8 +109,35 @@ function roster(o) {
   };
 }
 
+/** v3: what changed since the previous Roster or RosterUpdate. `left` ascending (so a slot
+ * cannot leave twice) and disjoint from `members` (a slot in both would leave the receiver
+ * guessing whether it ends up held). No `driven`: it never changes after the first Roster. */
+function rosterUpdate(o) {
+  const joined = memberList(o, "roster_update");
+  const slots = new Set(joined.map((m) => m.slot));
+  const left = [];
+  for (const s of o.array("left", MAX_SLOTS_V2)) {
+    if (!Number.isInteger(s) || s < 0 || s >= MAX_SLOTS_V2) {
+      throw new RemoteProtocolError(`roster_update: left slot ${JSON.stringify(s)} is not a slot`);
+    }
+    if (left.length && s <= left.at(-1)) {
+      throw new RemoteProtocolError(`roster_update: left slots not ascending: ${s} after ${left.at(-1)}`);
+    }
+    if (slots.has(s)) throw new RemoteProtocolError(`roster_update: left slot ${s} is also in members`);
+    left.push(s);
+  }
+  return {
+    type: "roster_update",
+    version: o.integer("version", 0, 0xffff),
+    room: o.string("room", 256),
+    members: joined,
+    left,
+    expression_library: o.string("expression_library", 256),
+  };
+}
+
 /** The control message in one websocket text frame (at most `maxSize` bytes; anything
- * but a Roster at most MAX_CONTROL_SIZE). */
+ * but a Roster or RosterUpdate at most MAX_CONTROL_SIZE). */
 export function decodeControl(text, maxSize = MAX_ROSTER_SIZE) {
   const size = new TextEncoder().encode(text).length;
   const tooBig = (limit) => new RemoteProtocolError(
@@ -117,9 +153,12 @@ export function decodeControl(text, maxSize = MAX_ROSTER_SIZE) {
     throw new RemoteProtocolError("control message is not a JSON object");
   }
   const kind = obj.type;
-  if (kind !== "roster" && size > MAX_CONTROL_SIZE) throw tooBig(MAX_CONTROL_SIZE);
+  // A RosterUpdate counts against the Roster limit (SPEC.md 6): a burst of joins may be big.
+  const rosterLike = kind === "roster" || kind === "roster_update";
+  if (!rosterLike && size > MAX_CONTROL_SIZE) throw tooBig(MAX_CONTROL_SIZE);
   if (kind === "hello") return hello(new Obj(obj, "hello"));
   if (kind === "roster") return roster(new Obj(obj, "roster"));
+  if (kind === "roster_update") return rosterUpdate(new Obj(obj, "roster_update"));
   if (kind === "error") {
     const o = new Obj(obj, "error");
     return { type: "error", code: o.integer("code", 1000, 4999), reason: o.string("reason", 123) };
@@ -141,6 +180,12 @@ export function encodeControl(msg) {
       type: "roster", version: msg.version, room: msg.room,
       members: msg.members.map((m) => ({ slot: m.slot, avatar_id: m.avatar_id, assets: m.assets })),
       driven: msg.driven ?? [], expression_library: msg.expression_library ?? "",
+    };
+  } else if (msg.type === "roster_update") {
+    obj = {
+      type: "roster_update", version: msg.version, room: msg.room,
+      members: (msg.members ?? []).map((m) => ({ slot: m.slot, avatar_id: m.avatar_id, assets: m.assets })),
+      left: msg.left ?? [], expression_library: msg.expression_library ?? "",
     };
   } else if (msg.type === "error") {
     obj = { type: "error", code: msg.code, reason: msg.reason };

@@ -133,12 +133,25 @@ export class RoomView {
 
   control(msg, size) {
     this.meter.add(performance.now(), "total", size + wsOverhead(size));
+    if (msg.type === "roster_update") {
+      this.rosterUpdate(msg);
+      return;
+    }
     if (msg.type !== "roster") return;
     this.state.onRoster(msg);
     const title = document.getElementById("room-name");
     if (!title.textContent) title.textContent = `room ${msg.room}`;
     for (const slot of this.state.members.keys()) this.seat(slot);
     this.resendIfFresh();
+  }
+
+  /** v3: the members that joined, and their URLs, without the whole Roster. Their joins
+   * usually come in the next frame, which seats them (binary()) with these URLs; one
+   * already present is seated again now, as a full Roster does, so its face loads and the
+   * eye-contact choices name it. Leaves unseat with the frame, not here. */
+  rosterUpdate(msg) {
+    const { joined } = this.state.onRosterUpdate(msg);
+    for (const slot of joined) if (this.state.members.has(slot)) this.seat(slot);
   }
 
   binary(msg, size) {

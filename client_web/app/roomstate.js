@@ -1,6 +1,7 @@
 // The room as this client knows it, with no I/O: members by slot (avatar id, assets,
 // full target Fields), the slots this connection drives, and frame sequencing. It applies
-// Roster, Snapshot and RoomFrame messages as SPEC.md 5.2-5.4 says (leaves, then joins,
+// Roster, RosterUpdate (v3: merged into the held Roster, SPEC.md 6), Snapshot and
+// RoomFrame messages as SPEC.md 5.2-5.4 says (leaves, then joins,
 // then updates; only the next seq of the same epoch; otherwise one SnapshotRequest and
 // nothing applied until the Snapshot), and says what changed. A v3 delta entry applies to
 // the slot's state as of the previous frame, after this frame's leaves and joins; one that
@@ -22,6 +23,7 @@ export function mergeFields(base, newer) {
 export class RoomState {
   constructor() {
     this.members = new Map(); // slot -> {slot, avatarId, fields}
+    this.roster = new Map(); // slot -> avatar id, as the held Roster (and its updates) say
     this.assets = new Map(); // avatar id -> {name: url}
     this.driven = new Set();
     this.room = null;
@@ -38,14 +40,37 @@ export class RoomState {
     this.synced = false;
     this.awaitingSnapshot = false;
     this.driven = new Set();
+    this.roster = new Map(); // a RosterUpdate merges into this connection's Roster only
   }
 
   onRoster(msg) {
     this.room = msg.room;
     this.library = msg.expression_library;
     this.driven = new Set(msg.driven);
+    this.roster = new Map(msg.members.map((m) => [m.slot, m.avatar_id]));
     for (const m of msg.members) this.assets.set(m.avatar_id, m.assets);
     return { roster: true };
+  }
+
+  /** v3: merge what changed since the held Roster: left slots are dropped, joined members'
+   * URLs added or replaced exactly as a Roster's; `driven` stays as the first Roster said.
+   * Presence is still the frames' business. -> {joined: [slot], left: [slot]} as listed. */
+  onRosterUpdate(msg) {
+    this.room = msg.room;
+    this.library = msg.expression_library;
+    // Avatars no longer held: those of left slots and of slots a member now takes over
+    // (SPEC.md keeps `left` apart from `members`, so a rejoined slot is only in `members`).
+    const gone = [];
+    for (const slot of [...msg.left, ...msg.members.map((m) => m.slot)]) {
+      if (this.roster.has(slot)) gone.push(this.roster.get(slot));
+    }
+    for (const slot of msg.left) this.roster.delete(slot);
+    for (const m of msg.members) this.roster.set(m.slot, m.avatar_id);
+    // An avatar still held at another slot (or moved to one in this update) keeps its URLs.
+    const held = new Set(this.roster.values());
+    for (const id of gone) if (!held.has(id)) this.assets.delete(id);
+    for (const m of msg.members) this.assets.set(m.avatar_id, m.assets);
+    return { joined: msg.members.map((m) => m.slot), left: [...msg.left] };
   }
 
   /** Apply a decoded binary message. -> {requestSnapshot, joined: [slot], left: [slot],

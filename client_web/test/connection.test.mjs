@@ -112,3 +112,34 @@ test("a v3 connection takes delta frames; a v2 one closes with 4400 on them", as
   assert.equal(binary.length, 1);
   conn.stop();
 });
+
+test("only the first full roster opens a connection; a roster_update never does", async () => {
+  FakeSocket.all = [];
+  const controls = [];
+  const statuses = [];
+  const conn = new Connection({
+    wsUrl: "ws://h/ws", getToken: async () => "tok", claims: () => [],
+    onStatus: (s) => statuses.push(s), onControl: (msg) => controls.push(msg),
+  });
+  conn.start();
+  await tick();
+  const ws = FakeSocket.all[0];
+  const upd = (left) => JSON.stringify({
+    type: "roster_update", version: 3, room: "r", left,
+    members: [{ slot: 5, avatar_id: "zoe", assets: {} }], expression_library: "e",
+  });
+  const opened = () => statuses.filter((s) => s.state === "open").length;
+  ws.onmessage({ data: upd([]) }); // out of order (a server bug): handed on, opens nothing
+  assert.equal(opened(), 0);
+  ws.onmessage({ data: JSON.stringify({
+    type: "roster", version: 3, room: "r", driven: [], expression_library: "e",
+    members: [{ slot: 1, avatar_id: "amy", assets: {} }],
+  }) });
+  assert.deepStrictEqual(statuses.at(-1), { state: "open", text: TEXT.connected, fatal: false });
+  ws.onmessage({ data: upd([1]) });
+  assert.equal(opened(), 1, "an update after the first roster is no second join");
+  assert.deepStrictEqual(controls.map((m) => m.type), ["roster_update", "roster", "roster_update"]);
+  assert.deepStrictEqual(controls[2].left, [1]);
+  assert.deepStrictEqual(controls[2].members, [{ slot: 5, avatar_id: "zoe", assets: {} }]);
+  conn.stop();
+});
