@@ -40,6 +40,7 @@ from mien_protocol.messages import (
     Pong,
     RoomFrame,
     Roster,
+    RosterUpdate,
     Snapshot,
     SnapshotRequest,
     StateUpdate,
@@ -216,6 +217,15 @@ class RoomClient:
                 self.view.receive_roster(msg)
                 self._roster_members = tuple((m.slot, m.avatar_id) for m in msg.members)
                 self._dirty.set()  # slots may have moved: send what is pending
+            elif isinstance(msg, RosterUpdate) and self.view.room:
+                self.view.receive_roster_update(msg)
+                gone = set(msg.left) | {m.slot for m in msg.members}
+                self._roster_members = tuple(
+                    sorted(
+                        [sm for sm in self._roster_members if sm[0] not in gone]
+                        + [(m.slot, m.avatar_id) for m in msg.members]
+                    )
+                )
             elif isinstance(msg, ErrorMessage):
                 self.last_error = msg
             return None

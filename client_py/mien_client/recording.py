@@ -31,7 +31,7 @@ from mien_client.errors import ClientError, RecordingError
 from mien_client.rest import asset_hash
 from mien_protocol.codec import decode, decode_control
 from mien_protocol.errors import ProtocolError
-from mien_protocol.messages import RoomFrame, Roster, Snapshot
+from mien_protocol.messages import RoomFrame, Roster, RosterUpdate, Snapshot
 
 MAGIC = b"MIENREC\x01"
 FORMAT = "mien-recording"
@@ -177,16 +177,17 @@ class RecordingWriter:
 
     def message(self, raw: bytes | str, t: float | None = None) -> bool:
         """Record a received message if it is one a recording keeps (RoomFrame,
-        Snapshot, Roster); returns whether it was kept."""
+        Snapshot, the Roster and roster updates as ROOM and AVATAR records); returns
+        whether it was kept."""
         t = time.monotonic() if t is None else t
         if isinstance(raw, str):
-            if '"roster"' not in raw:
+            if '"roster' not in raw:
                 return False
             try:
                 roster = decode_control(raw)
             except ProtocolError:
                 return False
-            if not isinstance(roster, Roster):
+            if not isinstance(roster, Roster | RosterUpdate):
                 return False
             room = json.dumps(
                 {"room": roster.room, "expression_library": roster.expression_library},

@@ -19,6 +19,7 @@ from mien_protocol.messages import (
     Member,
     RoomFrame,
     Roster,
+    RosterUpdate,
     Snapshot,
 )
 from mien_protocol.quant import DeltaMismatch, apply_delta, quantise_fields
@@ -58,6 +59,14 @@ class RoomView:
         self.driven = roster.driven
         self.expression_library = roster.expression_library
         for m in roster.members:
+            self.assets[m.avatar_id] = dict(m.assets)
+
+    def receive_roster_update(self, update: RosterUpdate) -> None:
+        """v3: the members that joined since the last Roster (their asset URLs); driven
+        slots stay as the first Roster said."""
+        self.room = update.room
+        self.expression_library = update.expression_library
+        for m in update.members:
             self.assets[m.avatar_id] = dict(m.assets)
 
     def receive_snapshot(self, snap: Snapshot) -> None:

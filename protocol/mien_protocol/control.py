@@ -1,7 +1,8 @@
 """The rare control messages as JSON text frames (SPEC.md, "Control messages"):
-``encode_control(msg) -> str`` and ``decode_control(text) -> msg`` for Hello, Roster and
-ErrorMessage. Decoding checks the shape strictly, names the offending field in its
-``RemoteProtocolError``, and ignores unknown keys so later versions can add some."""
+``encode_control(msg) -> str`` and ``decode_control(text) -> msg`` for Hello, Roster,
+RosterUpdate (v3) and ErrorMessage. Decoding checks the shape strictly, names the
+offending field in its ``RemoteProtocolError``, and ignores unknown keys so later
+versions can add some."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from .messages import (
     Hello,
     Member,
     Roster,
+    RosterUpdate,
 )
 
 #: The largest control message accepted, in bytes of UTF-8 (bigger: close 1009).
@@ -55,6 +57,18 @@ def encode_control(msg: ControlMessage) -> str:
             "driven": list(msg.driven),
             "expression_library": msg.expression_library,
         }
+    elif isinstance(msg, RosterUpdate):
+        obj = {
+            "type": "roster_update",
+            "version": msg.version,
+            "room": msg.room,
+            "members": [
+                {"slot": m.slot, "avatar_id": m.avatar_id, "assets": dict(m.assets)}
+                for m in msg.members
+            ],
+            "left": list(msg.left),
+            "expression_library": msg.expression_library,
+        }
     elif isinstance(msg, ErrorMessage):
         obj = {"type": "error", "code": msg.code, "reason": msg.reason}
     else:
@@ -84,7 +98,7 @@ def decode_control(text: str | bytes, max_size: int = MAX_ROSTER_SIZE) -> Contro
     if not isinstance(obj, dict):
         raise RemoteProtocolError("control message is not a JSON object")
     kind = obj.get("type")
-    if kind != "roster" and size > MAX_CONTROL_SIZE:
+    if kind not in ("roster", "roster_update") and size > MAX_CONTROL_SIZE:
         raise RemoteProtocolError(
             f"control message of {size} bytes exceeds {MAX_CONTROL_SIZE}",
             code=CloseCode.MESSAGE_TOO_BIG,
@@ -93,6 +107,8 @@ def decode_control(text: str | bytes, max_size: int = MAX_ROSTER_SIZE) -> Contro
         return _hello(_Obj(obj, "hello"))
     if kind == "roster":
         return _roster(_Obj(obj, "roster"))
+    if kind == "roster_update":
+        return _roster_update(_Obj(obj, "roster_update"))
     if kind == "error":
         o = _Obj(obj, "error")
         code = o.integer("code", 1000, 4999)
@@ -156,14 +172,14 @@ def _hello(o: _Obj) -> Hello:
     return Hello(o.integer("version", 0, 0xFFFF), o.string("token"), tuple(claims))
 
 
-def _roster(o: _Obj) -> Roster:
+def _members(o: _Obj, where: str) -> tuple[Member, ...]:
     members = []
     seen: set[int] = set()
     for i, item in enumerate(o.array("members", MAX_SLOTS_V2)):
-        m = _Obj(item, f"roster.members[{i}]")
+        m = _Obj(item, f"{where}.members[{i}]")
         slot = m.integer("slot", 0, MAX_SLOTS_V2 - 1)
         if slot in seen:
-            raise RemoteProtocolError(f"roster.members[{i}]: slot {slot} listed twice")
+            raise RemoteProtocolError(f"{where}.members[{i}]: slot {slot} listed twice")
         seen.add(slot)
         assets = m.get("assets")
         if not isinstance(assets, dict) or not all(
@@ -171,9 +187,15 @@ def _roster(o: _Obj) -> Roster:
             for k, v in assets.items()
         ):
             raise RemoteProtocolError(
-                f"roster.members[{i}]: field 'assets' must map names to URL strings"
+                f"{where}.members[{i}]: field 'assets' must map names to URL strings"
             )
         members.append(Member(slot, m.avatar_id("avatar_id"), tuple(sorted(assets.items()))))
+    return tuple(members)
+
+
+def _roster(o: _Obj) -> Roster:
+    members = _members(o, "roster")
+    seen = {m.slot for m in members}
     driven = []
     for s in o.array("driven", MAX_SLOTS_V2):
         if type(s) is not int or s not in seen:
@@ -182,7 +204,30 @@ def _roster(o: _Obj) -> Roster:
     return Roster(
         o.integer("version", 0, 0xFFFF),
         o.string("room", 256),
-        tuple(members),
+        members,
         tuple(driven),
+        o.string("expression_library", 256),
+    )
+
+
+def _roster_update(o: _Obj) -> RosterUpdate:
+    members = _members(o, "roster_update")
+    joined = {m.slot for m in members}
+    left: list[int] = []
+    for s in o.array("left", MAX_SLOTS_V2):
+        if type(s) is not int or not 0 <= s < MAX_SLOTS_V2:
+            raise RemoteProtocolError(f"roster_update: left slot {s!r} is not a slot")
+        if left and s <= left[-1]:
+            raise RemoteProtocolError(
+                f"roster_update: left slots not ascending: {s} after {left[-1]}"
+            )
+        if s in joined:
+            raise RemoteProtocolError(f"roster_update: left slot {s} is also in members")
+        left.append(s)
+    return RosterUpdate(
+        o.integer("version", 0, 0xFFFF),
+        o.string("room", 256),
+        members,
+        tuple(left),
         o.string("expression_library", 256),
     )

@@ -224,6 +224,19 @@ class Roster:
 
 
 @dataclass(frozen=True, slots=True)
+class RosterUpdate:
+    """v3, server -> client: what changed since the previous Roster or RosterUpdate this
+    connection received — ``members`` joined (with their assets), ``left`` slots gone.
+    ``driven`` never changes after the first Roster, so it is not repeated."""
+
+    version: int
+    room: str
+    members: tuple[Member, ...] = ()
+    left: tuple[int, ...] = ()
+    expression_library: str = ""
+
+
+@dataclass(frozen=True, slots=True)
 class ErrorMessage:
     """Server -> client: an error, usually just before closing with the same ``code``."""
 
@@ -232,5 +245,5 @@ class ErrorMessage:
 
 
 BinaryMessage = StateUpdate | SnapshotRequest | Ping | Pong | RoomFrame | Snapshot
-ControlMessage = Hello | Roster | ErrorMessage
+ControlMessage = Hello | Roster | RosterUpdate | ErrorMessage
 Message = BinaryMessage | ControlMessage

@@ -16,7 +16,8 @@ Invariants:
   ``_joined``, ``_left`` and ``pending`` are what later frames change.
 - A slot freed by a leave is not reused until that leave has been flushed, so a frame
   never carries a leave and a join for the same slot.
-- Presence (joins, leaves) goes out together with a new Roster, at most once per
+- Presence (joins, leaves) goes out together with a new Roster (for v3 members that hold
+  the previous one: a RosterUpdate of just the joins and leaves), at most once per
   ``presence_interval`` (a burst of joins costs each member one Roster, not one per join)
   and, in big rooms, no more often than keeps Roster traffic under ROSTER_BYTES_PER_S;
   every member gets that Roster before the frame that carries the presence.
@@ -36,7 +37,15 @@ from dataclasses import dataclass, field
 from mien_protocol import blocks
 from mien_protocol.codec import PROTOCOL_VERSION, encode_control
 from mien_protocol.errors import CloseCode
-from mien_protocol.messages import DELTA_VERSION, MAX_SLOTS_V2, Fields, Join, Member, Roster
+from mien_protocol.messages import (
+    DELTA_VERSION,
+    MAX_SLOTS_V2,
+    Fields,
+    Join,
+    Member,
+    Roster,
+    RosterUpdate,
+)
 from mien_protocol.sequence import next_seq
 from mien_protocol.wire import Reader, read_fields
 
@@ -142,6 +151,9 @@ class Room:
         self._snapshot: bytes | None = None
         self._roster_base: dict[int, str] = {}  # protocol version -> roster, driven = []
         self._roster_bytes = 0  # size of the last Roster built
+        # v3: the RosterUpdate of the last publication, for members holding a Roster at
+        # least as new as the publication before it: (that version, JSON text)
+        self._update: tuple[int, str] | None = None
 
     # -- membership ----------------------------------------------------------------------
 
@@ -308,7 +320,13 @@ class Room:
             return False
         if now is None:
             return True
-        cost = self._roster_bytes * len(self.members) / ROSTER_BYTES_PER_S
+        # full Rosters to v1/v2 members, the joins' and leaves' share to v3 members
+        per_seat = self._roster_bytes / max(1, len(self.seats))
+        changes = len(self._joined) + len(self._left)
+        cost = (
+            self._roster_bytes * (len(self.members) - self.v3_members)
+            + (per_seat * changes + 100) * self.v3_members
+        ) / ROSTER_BYTES_PER_S
         return now - self._published_at >= max(self.presence_interval, cost)
 
     def flush(self, now: float | None = None) -> Flush | None:
@@ -319,10 +337,22 @@ class Room:
         publish = self.presence_due(now)
         pending = self.pending
         if publish:
+            before = self._published
             self._published = self.roster_version
             self._published_at = now if now is not None else 0.0
             joins = [Join(s, self.seats[s].avatar_id) for s in sorted(self._joined)]
             leaves = sorted(self._left)
+            update = RosterUpdate(
+                DELTA_VERSION,
+                self.id,
+                tuple(
+                    Member(s, self.seats[s].avatar_id, self.seats[s].assets)
+                    for s in sorted(self._joined)
+                ),
+                tuple(leaves),
+                self.library_version,
+            )
+            self._update = (before, encode_control(update))
             ready = sorted(pending.items())
             pending.clear()
             for s in leaves:
@@ -427,8 +457,17 @@ class Room:
             return []
         out: list[Payload] = []
         if member.roster_seen < self._published or member.roster_seen < 0:
-            member.roster_seen = self.roster_version
-            out.append(self.roster(key))
+            update = self._update
+            if (
+                member.version >= DELTA_VERSION
+                and update is not None
+                and 0 <= update[0] <= member.roster_seen
+            ):
+                member.roster_seen = self._published
+                out.append(update[1])  # it holds the Roster this update follows
+            else:
+                member.roster_seen = self.roster_version
+                out.append(self.roster(key))
         if member.behind:
             member.behind = False
             self.behind -= 1

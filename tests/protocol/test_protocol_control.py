@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
 from mien_protocol.codec import PROTOCOL_VERSION, decode_control, encode_control
+from mien_protocol.control import MAX_CONTROL_SIZE
 from mien_protocol.errors import CloseCode, LocalProtocolError, RemoteProtocolError
-from mien_protocol.messages import Claim, ControlMessage, ErrorMessage, Hello, Member, Roster
+from mien_protocol.messages import (
+    Claim,
+    ControlMessage,
+    ErrorMessage,
+    Hello,
+    Member,
+    Roster,
+    RosterUpdate,
+)
 
 ROSTER = Roster(
     version=PROTOCOL_VERSION,
@@ -108,3 +118,44 @@ def test_every_close_code_has_a_short_ascii_reason() -> None:
         assert code.reason and len(code.reason.encode("ascii")) <= 123
     assert int(CloseCode.POLICY_VIOLATION) == 1008
     assert int(CloseCode.VERSION_UNSUPPORTED) == 4426
+
+
+UPDATE = RosterUpdate(
+    3, "lobby", (Member(7, "zoe", (("texture", "/assets/sha256-cc"),)),), (1, 3), "sha256-1234"
+)
+
+
+def test_roster_update_round_trips_in_its_documented_shape() -> None:
+    text = encode_control(UPDATE)
+    assert decode_control(text) == UPDATE
+    assert json.loads(text) == {
+        "type": "roster_update",
+        "version": 3,
+        "room": "lobby",
+        "members": [{"slot": 7, "avatar_id": "zoe", "assets": {"texture": "/assets/sha256-cc"}}],
+        "left": [1, 3],
+        "expression_library": "sha256-1234",
+    }
+
+
+@pytest.mark.parametrize(
+    ("change", "fragment"),
+    [
+        ({"left": [3, 1]}, "left slots not ascending: 1 after 3"),
+        ({"left": [7]}, "left slot 7 is also in members"),
+        ({"left": ["x"]}, "left slot 'x' is not a slot"),
+        ({"left": [4096]}, "left slot 4096 is not a slot"),
+        ({"members": [{"slot": 1, "avatar_id": "a", "assets": {}}] * 2}, "slot 1 listed twice"),
+        ({"members": [{"slot": 1, "avatar_id": "a", "assets": {"t": 5}}]}, ".members[0]: field"),
+    ],
+)
+def test_bad_roster_updates_name_the_problem(change: dict[str, object], fragment: str) -> None:
+    obj = json.loads(encode_control(UPDATE)) | change
+    with pytest.raises(RemoteProtocolError, match=re.escape(fragment)):
+        decode_control(json.dumps(obj))
+
+
+def test_a_roster_update_may_be_as_big_as_a_roster() -> None:
+    members = tuple(Member(s, f"avatar-{s}", (("texture", "/a/" + "x" * 200),)) for s in range(400))
+    text = encode_control(RosterUpdate(3, "big", members))
+    assert len(text) > MAX_CONTROL_SIZE and decode_control(text) == RosterUpdate(3, "big", members)

@@ -170,8 +170,9 @@ def test_presence_is_published_with_the_roster_at_most_once_per_interval() -> No
     room.join("carol", [("c", ())])
     f = room.flush(now=10.6)
     assert f is not None and (f.joins, f.updates) == (2, 1)
-    roster, data = room.deliver("alice", f, True)
-    assert isinstance(roster, str) and '"driven":[0]' in roster and data is f.frame_v3
+    update, data = room.deliver("alice", f, True)  # v3: just the two that joined
+    assert isinstance(update, str) and data is f.frame_v3
+    assert '"roster_update"' in update and '"b"' in update and '"c"' in update
     msg = decode(f.frame)
     assert isinstance(msg, RoomFrame) and [j.avatar_id for j in msg.joins] == ["b", "c"]
 

@@ -5,12 +5,14 @@ avatars do; and the delta frame is the smaller one for a tracked face."""
 
 from __future__ import annotations
 
+import json
+
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mien_client.view import Outcome, RoomView
-from mien_protocol.codec import decode
-from mien_protocol.messages import Fields, RoomFrame, Snapshot
+from mien_protocol.codec import decode, decode_control
+from mien_protocol.messages import Fields, RoomFrame, RosterUpdate, Snapshot
 from mien_server.room import Room
 
 _code = st.integers(-3, 3)
@@ -108,3 +110,43 @@ def test_a_tracked_face_costs_fewer_bytes_in_delta_frames() -> None:
     # every field of ten avatars: 13 bytes an entry absolute (12 with the repeat flag),
     # 7 as deltas (6): slot, mask, 10 nibbles (SPEC.md 8)
     assert (v2, v3) == (4 + 13 + 12 * 9, 4 + 7 + 6 * 9)
+
+
+def test_v3_members_get_roster_updates_v2_members_whole_rosters() -> None:
+    room = Room("r", 1, presence_interval=0.0)
+    assets = (("texture", "/assets/sha256-t"),)
+    room.join("new3", [("a", assets)], version=3)
+    room.join("old2", [("b", assets)], version=2)
+    f = room.flush(now=1.0)
+    first = {k: room.deliver(k, f, True) for k in ("new3", "old2")}
+    assert all(json.loads(str(p[0]))["type"] == "roster" for p in first.values())
+    room.join("late", [("c", assets)], version=3)
+    room.leave("old2")
+    f = room.flush(now=2.0)
+    assert f is not None and (f.joins, f.leaves) == (1, 1)
+    update, frame = room.deliver("new3", f, True)
+    msg = decode_control(str(update))
+    assert isinstance(msg, RosterUpdate)
+    assert [(m.slot, m.avatar_id, m.assets) for m in msg.members] == [(2, "c", assets)]
+    assert msg.left == (1,) and frame == f.frame_v3
+    # the newcomer has no Roster yet: a whole one (with its driven slot)
+    roster, _ = room.deliver("late", f, True)
+    assert json.loads(str(roster))["type"] == "roster" and '"driven":[2]' in str(roster)
+    # a v3 member that held no Roster as new as the update's base gets a whole one
+    room.join("x", [("d", assets)], version=3)
+    f = room.flush(now=3.0)
+    room.members["late"].roster_seen = -1
+    assert json.loads(str(room.deliver("late", f, True)[0]))["type"] == "roster"
+
+
+def test_a_join_in_a_big_room_costs_a_small_update() -> None:
+    room = Room("r", 1, presence_interval=0.0, max_members=1000)
+    assets = (("texture", "/assets/sha256-" + "t" * 64), ("uv", "/assets/sha256-" + "u" * 64))
+    for i in range(300):
+        room.join(f"m{i}", [(f"avatar-{i}", assets)], version=3)
+    f = room.flush(now=1.0)
+    whole = [room.deliver(f"m{i}", f, True)[0] for i in range(300)]
+    room.join("one-more", [("avatar-x", assets)], version=3)
+    f = room.flush(now=100.0)
+    update = room.deliver("m0", f, True)[0]
+    assert len(str(update)) * 100 < len(str(whole[0]))  # 300 avatars' URLs vs one's

@@ -16,6 +16,7 @@ from mien_protocol.messages import (
     Hello,
     Join,
     RoomFrame,
+    RosterUpdate,
     Snapshot,
     SnapshotRequest,
     StateUpdate,
@@ -71,9 +72,11 @@ async def test_join_gets_roster_and_snapshot_without_deflate() -> None:
             and entry.fields.is_full()
             and entry.fields.gaze == (64 / 127, -32 / 127)
         )
-        # everyone (alice too) gets the new roster, then the frame with b's join
-        roster = decode_control(await asyncio.wait_for(alice.ws.recv(), 2))
-        assert [m.avatar_id for m in roster.members] == ["a0", "a1"]  # type: ignore[union-attr]
+        # everyone (alice too) gets what changed in the roster (v3: a roster_update with
+        # just b), then the frame with b's join
+        update = decode_control(await asyncio.wait_for(alice.ws.recv(), 2))
+        assert isinstance(update, RosterUpdate)
+        assert [m.avatar_id for m in update.members] == ["a1"] and update.left == ()
         frame = await alice.binary()
         assert frame.joins == (Join(1, "a1"),)
         await bob.ws.close()
