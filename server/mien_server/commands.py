@@ -5,6 +5,7 @@ server's uvicorn options are chosen, so tests run exactly what ``mien serve`` ru
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 from pathlib import Path
 from typing import Any
@@ -43,8 +44,21 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     return Settings(**overrides)
 
 
+def tune_gc() -> None:
+    """The serving process's collector, for steady frame timing. A full (generation 2)
+    collection walks every tracked object — imports, the app, every connection — and at
+    500 members took 60-150 ms, several times in 10 s (measured with gc.callbacks): each
+    one a frame that much late for every member. So: freeze what exists at start (the
+    imports and the app; never garbage), and collect the young generations less often
+    (a gen-0 pass over 50,000 objects is a few ms), which makes full passes rare."""
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(50_000, 20, 10)
+
+
 def serve(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
+    tune_gc()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s:     %(name)s: %(message)s")
     logging.getLogger("alembic.runtime.plugins").setLevel(logging.WARNING)
     uvicorn.Server(uvicorn_config(settings)).run()

@@ -15,7 +15,10 @@ behind than one frame. One flush = one encoding whose bytes, framed once, are wr
 every member whose socket can take it now; a member that cannot is skipped and later gets
 a Snapshot (latest state wins). When the loop runs late (the node is overloaded), the room
 stretches its frame gap (up to two ticks): fewer, fuller frames carry the same state with
-fewer writes. Slow receivers do not stretch it: they are skipped, never waited for."""
+fewer writes. Slow receivers do not stretch it: they are skipped, never waited for. Big
+rooms send fewer frames by design: members x frames a second stays within
+``max_room_writes_per_s`` (but at least ``tick_hz`` frames a second), since a write per
+member per frame, on both ends, is what a big room's cost is made of."""
 
 from __future__ import annotations
 
@@ -90,7 +93,9 @@ class RoomRuntime:
             presence_interval=s.presence_interval_s,
         )
         self.delay = max(0.0, s.frame_delay_s)
-        self.min_gap = self.gap = 1.0 / s.max_frame_hz
+        self.fastest = self.min_gap = self.gap = 1.0 / s.max_frame_hz
+        self.tick = 1.0 / s.tick_hz
+        self.max_writes = max(1.0, s.max_room_writes_per_s)
         # an overloaded loop stretches the gap between frames, to two ticks at most
         self.max_gap = max(self.min_gap, 2.0 / s.tick_hz)
         self.loop = asyncio.get_running_loop()
@@ -149,14 +154,18 @@ class RoomRuntime:
             elif self.gap > self.min_gap:
                 self.gap = max(self.min_gap, self.gap / 1.05)
             self.dirty.clear()
+            # a big room: members x frames/s within max_writes, at least one frame a tick
+            members = len(self.room.members)
+            self.min_gap = max(self.fastest, min(self.tick, members / self.max_writes))
+            self.gap = max(self.gap, self.min_gap)
             try:
-                self.tick()
+                self.flush_now()
             except Exception:  # a bug: log it, keep the room alive
                 log.exception("room %s: flush failed", self.room.id)
             if self.room.has_work():  # catch-ups, announcements not yet due
                 self.changed()
 
-    def tick(self) -> None:
+    def flush_now(self) -> None:
         t0 = time.perf_counter()
         first, self.first_change = self.first_change, None
         now = self.last_flush = self.loop.time()
@@ -399,7 +408,8 @@ class Realtime:
             await asyncio.sleep(interval)
             now = loop.time()
             for conn in list(self.connections):
-                if conn.buffered() == 0:
+                # blocked: bytes it has not taken, or frames it has not read (read probes)
+                if conn.buffered() == 0 and conn.unread_for() <= conn.lag_limit:
                     conn.blocked_since = None
                 elif conn.blocked_since is None:
                     conn.blocked_since = now

@@ -28,7 +28,13 @@ class Settings(BaseSettings):
 
     tick_hz: float = 30.0  # the rate clients sample state at (frames: the next three)
     frame_delay_s: float = 0.010  # the most a change waits for others to share its frame
-    max_frame_hz: float = 75.0  # the most frames a room sends per second
+    max_frame_hz: float = 90.0  # the most frames a room sends per second
+    # the most frame writes (members x frames) a room makes per second: past it, frames get
+    # fewer and fuller, never fewer than tick_hz a second (docs/PERFORMANCE.md)
+    max_room_writes_per_s: float = 30000.0
+    # a member that has not read a frame this many ticks after it was written is skipped
+    # (it gets a Snapshot once it has caught up): read probes, see ws.PROBE_TAG
+    max_lag_ticks: float = 1.0
     presence_interval_s: float = 0.25  # joins/leaves (and Rosters) at most this often
     max_frame_bytes: int = 64 * 1024
     max_upload_bytes: int = 8 * 1024 * 1024

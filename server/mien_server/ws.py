@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import socket
+import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs
@@ -39,6 +40,16 @@ SEND_BUFFER_BYTES = 64 * 1024  # SO_SNDBUF per websocket (the kernel doubles it)
 # in one go by uvicorn, blocking the loop) stays a few milliseconds of work
 RECEIVE_BUFFER_BYTES = 8 * 1024
 AFTER_CLOSE_BYTES = 16 * 1024  # what a peer may still send after our close frame
+# Read probes: a websocket Ping (payload PROBE_TAG + u16) written after a frame, at most one
+# outstanding per member, once PROBE_BYTES have gone out since the last one and at most
+# every probe interval. Every websocket client answers a Ping in stream order when it
+# reads it, so the Pong says the member has read everything written before it. A member
+# whose probe is unanswered for longer than its lag limit is not up to date: kernel
+# buffers (ours and the client's) hold the frames it has not read, and more would only
+# queue behind them, so it is skipped and later gets one Snapshot (latest state wins).
+PROBE_TAG = b"mien"
+PROBE_BYTES = 2048  # big frames: a probe about every tick (probe_every)
+PROBE_IDLE_S = 0.5  # small frames: still a probe this often (12 B/s down, 12 up)
 
 
 class Refusal(Exception):
@@ -58,9 +69,32 @@ class Connection:
     ``send`` is synchronous on mien's protocol (pre-framed bytes straight to the
     transport); on uvicorn's stock protocol it goes through an ASGI send task."""
 
-    __slots__ = ("_busy", "_send", "address", "blocked_since", "closed", "proto", "transport")
+    __slots__ = (
+        "_busy",
+        "_send",
+        "address",
+        "blocked_since",
+        "closed",
+        "lag_limit",
+        "probe_at",
+        "probe_every",
+        "probe_n",
+        "probe_rtt",
+        "probe_sent",
+        "proto",
+        "transport",
+        "unprobed",
+    )
 
-    def __init__(self, send: Send, proto: Any, address: str) -> None:
+    def __init__(
+        self,
+        send: Send,
+        proto: Any,
+        address: str,
+        *,
+        lag_limit: float = 0.05,
+        probe_every: float = 1 / 30,
+    ) -> None:
         self._send = send
         self.proto = proto  # MienWebSocketProtocol, or None on uvicorn's stock protocol
         self.transport: asyncio.WriteTransport | None = None if proto is None else proto.transport
@@ -68,6 +102,16 @@ class Connection:
         self.closed = False
         self._busy = False  # only without a transport: a write task is in flight
         self.blocked_since: float | None = None  # when its buffer was first seen non-empty
+        # read probes (see PROBE_TAG): the outstanding one's send time, or None
+        self.lag_limit = lag_limit
+        self.probe_every = probe_every
+        self.probe_sent: float | None = None
+        self.probe_at = -1e9  # when the last probe went out
+        self.probe_n = 0
+        self.probe_rtt = 0.0  # the last answered probe's round trip (s)
+        self.unprobed = 0  # bytes written since the last probe
+        if proto is not None:
+            proto.on_probe = self._answered
 
     def buffered(self) -> int:
         if self.transport is not None:
@@ -75,12 +119,42 @@ class Connection:
         return 1 if self._busy else 0
 
     def writable(self) -> bool:
+        """The transport's buffer is empty and the member has read what it was sent
+        (no read probe unanswered past ``lag_limit``)."""
         if self.closed:
             return False
         t = self.transport
         if t is not None:
+            sent = self.probe_sent
+            if sent is not None and time.monotonic() - sent > self.lag_limit:
+                return False
             return t.get_write_buffer_size() == 0 and not t.is_closing()
         return not self._busy
+
+    def _probe(self, n: int) -> None:
+        """After ``n`` bytes written: send a read probe if one is due."""
+        self.unprobed += n
+        if self.probe_sent is None:
+            now = time.monotonic()
+            since = now - self.probe_at
+            if self.transport is not None and (
+                (self.unprobed >= PROBE_BYTES and since >= self.probe_every)
+                or since >= PROBE_IDLE_S
+            ):
+                self.probe_n = (self.probe_n + 1) & 0xFFFF
+                self.transport.write(b"\x89\x06" + PROBE_TAG + self.probe_n.to_bytes(2, "little"))
+                self.probe_sent = self.probe_at = now
+                self.unprobed = 0
+
+    def unread_for(self) -> float:
+        """How long the outstanding read probe has waited (0: none)."""
+        sent = self.probe_sent
+        return 0.0 if sent is None else time.monotonic() - sent
+
+    def _answered(self, n: int) -> None:
+        if n == self.probe_n and self.probe_sent is not None:
+            self.probe_rtt = time.monotonic() - self.probe_sent
+            self.probe_sent = None
 
     def send(self, payloads: list[bytes | str]) -> int:
         """Write whole messages (in order); returns the payload bytes written."""
@@ -97,6 +171,7 @@ class Connection:
                 break
             t.write(frame(p))
             n += len(p)
+        self._probe(n)
         return n
 
     async def send_wait(self, payloads: list[bytes | str]) -> int:
@@ -109,6 +184,7 @@ class Connection:
         """Write one message already framed by ``frame`` (the caller checked writable)."""
         assert self.transport is not None
         self.transport.write(framed)
+        self._probe(len(framed))
 
     def _done(self, task: asyncio.Task[int]) -> None:
         self._busy = False
@@ -172,7 +248,14 @@ class WsEndpoint:
         client = scope.get("client")
         address = str(client[0]) if client else "?"
         ext = scope.get("extensions") or {}
-        conn = Connection(send, ext.get(PROTOCOL_KEY), address)
+        tick = 1.0 / rt.settings.tick_hz
+        conn = Connection(
+            send,
+            ext.get(PROTOCOL_KEY),
+            address,
+            lag_limit=rt.settings.max_lag_ticks * tick,
+            probe_every=tick,
+        )
         query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
         token = (query.get("token") or [""])[0]
         accepted = counted = joined = False
@@ -306,6 +389,7 @@ def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
 
     class MienWebSocketProtocol(WebSocketsSansIOProtocol):
         sink: Callable[[bytes], None] | None = None  # the joined session's feed
+        on_probe: Callable[[int], None] | None = None  # a read probe's Pong (Connection)
         _rx = b""  # an incomplete frame, kept until the rest arrives
         _frag = False  # a fragmented message is in progress (websockets assembles it)
         _after_close = 0
@@ -340,8 +424,8 @@ def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
                     return
                 super().data_received(data)
                 return
-            if self.sink is None and not self._rx:
-                super().data_received(data)
+            if self.sink is None and self.on_probe is None and not self._rx:
+                super().data_received(data)  # not yet a Connection: websockets' own path
                 return
             self._parse(self._rx + data if self._rx else data)
 
@@ -367,6 +451,15 @@ def websocket_protocol(settings: Settings) -> type[asyncio.Protocol]:
                         self._refuse(r)
                         return
                     continue
+                if b0 == 0x8A and b1 == 0x86 and self.on_probe is not None:  # masked, 6 bytes
+                    end = pos + 12
+                    if end > n:
+                        break
+                    payload = apply_mask(buf[pos + 6 : end], buf[pos + 2 : pos + 6])
+                    if payload[:4] == PROBE_TAG:
+                        pos = end
+                        self.on_probe(int.from_bytes(payload[4:6], "little"))
+                        continue
                 head = 2 + (2 if size == 126 else 8 if size == 127 else 0) + (4 if b1 & 0x80 else 0)
                 if n - pos < head:
                     break

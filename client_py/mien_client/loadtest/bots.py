@@ -145,6 +145,8 @@ def _connect(
                     slots = json.loads(payload[at + 9 : end + 1])
             elif op == 0x2 and payload[:1] == b"\x01":
                 got_snapshot = True
+            elif op == 0x9:  # a ping (the server's read probe): answer, as RFC 6455 asks
+                sock.sendall(bytes((0x8A, 0x80 | len(payload), 0, 0, 0, 0)) + payload)
             elif op == 0x8:
                 code = int.from_bytes(payload[:2], "big") if len(payload) >= 2 else 1005
                 raise ConnectionError(f"closed {code} {payload[2:].decode(errors='replace')}")
@@ -248,6 +250,10 @@ class Worker:
             )
         self.bots.append(bot)
         self.sel.register(sock, selectors.EVENT_READ, bot)
+        # what came after the Snapshot during setup (a read probe's ping, say) is answered
+        # now: the server may send nothing more until it is
+        self.parse(bot, time.time(), False)
+        self.flush_out(bot)
 
     # -- sending ------------------------------------------------------------------------
 
@@ -291,8 +297,12 @@ class Worker:
         if not chunk:
             self.lost(bot, "closed by the server")
             return
+        bot.rx += chunk
+        self.parse(bot, now, measuring)
+
+    def parse(self, bot: Bot, now: float, measuring: bool) -> None:
+        """Count, probe-read and answer the whole messages in ``bot.rx``."""
         buf = bot.rx
-        buf += chunk
         pos = 0
         end = len(buf)
         counts = self.target.counts
