@@ -409,7 +409,7 @@ class Realtime:
             now = loop.time()
             for conn in list(self.connections):
                 # blocked: bytes it has not taken, or frames it has not read (read probes)
-                if conn.buffered() == 0 and conn.unread_for() <= conn.lag_limit:
+                if conn.buffered() == 0 and not conn.lagging():
                     conn.blocked_since = None
                 elif conn.blocked_since is None:
                     conn.blocked_since = now

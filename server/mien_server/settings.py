@@ -32,9 +32,9 @@ class Settings(BaseSettings):
     # the most frame writes (members x frames) a room makes per second: past it, frames get
     # fewer and fuller, never fewer than tick_hz a second (docs/PERFORMANCE.md)
     max_room_writes_per_s: float = 30000.0
-    # a member that has not read a frame this many ticks after it was written is skipped
-    # (it gets a Snapshot once it has caught up): read probes, see ws.PROBE_TAG
-    max_lag_ticks: float = 1.0
+    # a member that has not read a frame this many ticks (beyond its round trip) after it
+    # was written is skipped; it gets a Snapshot once it has caught up (ws.PROBE_TAG)
+    max_lag_ticks: float = 0.75
     presence_interval_s: float = 0.25  # joins/leaves (and Rosters) at most this often
     max_frame_bytes: int = 64 * 1024
     max_upload_bytes: int = 8 * 1024 * 1024

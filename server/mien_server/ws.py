@@ -44,7 +44,8 @@ AFTER_CLOSE_BYTES = 16 * 1024  # what a peer may still send after our close fram
 # outstanding per member, once PROBE_BYTES have gone out since the last one and at most
 # every probe interval. Every websocket client answers a Ping in stream order when it
 # reads it, so the Pong says the member has read everything written before it. A member
-# whose probe is unanswered for longer than its lag limit is not up to date: kernel
+# whose probe is unanswered for longer than its round trip (the least seen lately) plus
+# its lag limit is not up to date: kernel
 # buffers (ours and the client's) hold the frames it has not read, and more would only
 # queue behind them, so it is skipped and later gets one Snapshot (latest state wins).
 PROBE_TAG = b"mien"
@@ -76,6 +77,7 @@ class Connection:
         "blocked_since",
         "closed",
         "lag_limit",
+        "min_rtt",
         "probe_at",
         "probe_every",
         "probe_n",
@@ -109,6 +111,7 @@ class Connection:
         self.probe_at = -1e9  # when the last probe went out
         self.probe_n = 0
         self.probe_rtt = 0.0  # the last answered probe's round trip (s)
+        self.min_rtt = 0.0  # the least round trip lately: the network's share of a wait
         self.unprobed = 0  # bytes written since the last probe
         if proto is not None:
             proto.on_probe = self._answered
@@ -125,11 +128,15 @@ class Connection:
             return False
         t = self.transport
         if t is not None:
-            sent = self.probe_sent
-            if sent is not None and time.monotonic() - sent > self.lag_limit:
+            if self.probe_sent is not None and self.lagging():
                 return False
             return t.get_write_buffer_size() == 0 and not t.is_closing()
         return not self._busy
+
+    def lagging(self) -> bool:
+        """Its read probe has waited longer than the round trip plus the lag limit."""
+        sent = self.probe_sent
+        return sent is not None and time.monotonic() - sent > self.min_rtt + self.lag_limit
 
     def _probe(self, n: int) -> None:
         """After ``n`` bytes written: send a read probe if one is due."""
@@ -146,15 +153,13 @@ class Connection:
                 self.probe_sent = self.probe_at = now
                 self.unprobed = 0
 
-    def unread_for(self) -> float:
-        """How long the outstanding read probe has waited (0: none)."""
-        sent = self.probe_sent
-        return 0.0 if sent is None else time.monotonic() - sent
-
     def _answered(self, n: int) -> None:
         if n == self.probe_n and self.probe_sent is not None:
-            self.probe_rtt = time.monotonic() - self.probe_sent
+            rtt = self.probe_rtt = time.monotonic() - self.probe_sent
             self.probe_sent = None
+            # the least round trip, allowed to rise slowly (doubles in ~700 probes) so a
+            # path that got longer is learnt; the first answer sets it
+            self.min_rtt = rtt if self.probe_n == 1 else min(rtt, self.min_rtt * 1.001 + 1e-5)
 
     def send(self, payloads: list[bytes | str]) -> int:
         """Write whole messages (in order); returns the payload bytes written."""

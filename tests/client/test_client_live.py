@@ -95,6 +95,8 @@ async def test_record_replay_render_matches_live(
 ) -> None:
     async with Api(server.url) as api:
         bots = [await Bot.join(server.url, "orig", seed=s, api=api) for s in (1, 2)]
+        # the second bot's join reaches the first with the next presence (<= 250 ms)
+        await bots[0].client.wait_for(lambda v: v.slot_of(bots[1].avatar_id) is not None)
         bots[0].look_at(bots[1].avatar_id)  # a starting state the recorder's snapshot holds
         orig = await resolve(api, "orig")
         await asyncio.sleep(0.3)

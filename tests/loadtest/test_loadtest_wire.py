@@ -15,18 +15,26 @@ def test_probe_counters_read_through_delta_frames_and_snapshots() -> None:
     room.join("rx", [], version=3)
     held: dict[int, list[int]] = {}
     held_v2: dict[int, list[int]] = {}
+    members: set[int] = set()  # what the room has announced, as the runner waits for
     seen, seen_v2 = [], []
     for k in range(1, 600):  # past the wrap of the x code at 255
         room.update("probes", k % 2, Fields(gaze=counter_gaze(k), head=(float(k % 7), 0.0, 0.0)))
         room.update("probes", 2, Fields(gaze=(0.0, (k % 5) / 127)))
         f = room.flush()
         assert f is not None
-        seen += mien_probe(f.frame_for(3), 2, held)
+        seen += mien_probe(f.frame_for(3), 2, held, members)
         seen_v2 += mien_probe(f.frame, 2, held_v2)
         if k == 300:  # a Snapshot resets what is held, mid-stream
             before = {s: list(v) for s, v in held.items()}
             held.clear()
             assert mien_probe(room.snapshot(), 2, held) == [] and held == before
         assert mien_counts(f.frame_for(3)) == mien_counts(f.frame) == 2
+    assert members == {0, 1, 2}
+    room.leave("rx")
+    room.join("gone", [("y", ())], version=3)
+    f = room.flush()
+    assert f is not None
+    mien_probe(f.frame_for(3), 2, held, members)
+    assert members == {0, 1, 2, 3}
     want = [(k % 2, k) for k in range(1, 600)]
     assert seen == want and seen_v2 == want

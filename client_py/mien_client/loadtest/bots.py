@@ -60,6 +60,7 @@ class Bot:
     room: int
     record: bool  # note probe arrivals
     held: dict[int, list[int]] = field(default_factory=dict)  # probe slot -> gaze codes
+    members: set[int] = field(default_factory=set)  # slots its room has announced
     avatars: list[Avatar] = field(default_factory=list)
     rx: bytearray = field(default_factory=bytearray)
     out: bytearray = field(default_factory=bytearray)
@@ -188,8 +189,15 @@ class Worker:
     def wait_for_go(self) -> float:
         """Keep reading the sockets until the runner's ``GO <t>`` line arrives."""
         self.sel.register(sys.stdin, selectors.EVENT_READ, None)
+        told: dict[int, int] = {}
         try:
             while True:
+                # how many avatars each room shows its recording bots (the runner waits for
+                # all of them: a burst of joins is announced over a few seconds)
+                for bot in self.bots:
+                    if bot.record and told.get(bot.room, -1) < len(bot.members):
+                        told[bot.room] = len(bot.members)
+                        print(f"V {bot.room} {len(bot.members)}", flush=True)
                 for key, _ in self.sel.select(0.05):
                     if key.data is None:
                         line = sys.stdin.readline()
@@ -329,7 +337,7 @@ class Worker:
                     # only the payload's first bytes are looked at
                     st["updates"] += counts(bytes(buf[pos + head : pos + head + min(n, 64)]))
             if data and bot.record:  # always: a probe's gaze may come as deltas
-                arrivals = probe(bytes(buf[pos + head : stop]), self.probes, bot.held)
+                arrivals = probe(bytes(buf[pos + head : stop]), self.probes, bot.held, bot.members)
                 if measuring:
                     for slot, k in arrivals:
                         self.recv_log.append((bot.room, slot, k, now))

@@ -162,6 +162,7 @@ class WorkerProc:
     proc: subprocess.Popen[str]
     lines: list[str] = field(default_factory=list)
     progress: int = 0
+    visible: dict[int, int] = field(default_factory=dict)  # room -> avatars its bots see
     ready: threading.Event = field(default_factory=threading.Event)
     done: threading.Event = field(default_factory=threading.Event)
     result: dict[str, Any] | None = None
@@ -174,6 +175,9 @@ class WorkerProc:
                     self.ready.set()
                 elif line.startswith("P "):
                     self.progress = int(line.split()[1])
+                elif line.startswith("V "):
+                    room, n = (int(x) for x in line.split()[1:3])
+                    self.visible[room] = max(n, self.visible.get(room, 0))
                 elif line.startswith("RESULT "):
                     self.result = json.loads(line[7:])
                 else:
@@ -231,6 +235,25 @@ def plan(
                 per[1 + rest % (processes - 1) if processes > 1 else 0].append(spec)
                 rest += 1
     return per
+
+
+def _wait_announced(workers: list[WorkerProc], opts: Options, limit: float) -> None:
+    """Until every room shows all its avatars to its recording bots: the server announces
+    a burst of joins over seconds (presence traffic is paced), and the figures are for
+    rooms whose members are all there ("once joined")."""
+    deadline = time.monotonic() + limit
+    while True:
+        seen = [max((w.visible.get(r, 0) for w in workers), default=0) for r in range(opts.rooms)]
+        if min(seen) >= opts.avatars:
+            return
+        if time.monotonic() > deadline:
+            raise LoadTestError(
+                f"the rooms show {min(seen)} of {opts.avatars} avatars after {limit:.0f} s"
+            )
+        if opts.progress:
+            sys.stderr.write(f"\rwaiting for the joins to be announced: {min(seen)}/{opts.avatars}")
+            sys.stderr.flush()
+        time.sleep(0.1)
 
 
 def run(opts: Options) -> dict[str, Any]:
@@ -317,6 +340,8 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
         for w in workers:
             if w.proc.poll() is not None and w.result is None:
                 raise LoadTestError("a bot process failed: " + "".join(w.lines)[-400:])
+        if opts.target == "mien" and opts.recorders > 0:
+            _wait_announced(workers, opts, limit)
         joined_s = time.time() - started - setup_s
         server = psutil.Process(pid_or_none) if pid_or_none else None
         go = time.time() + 0.3

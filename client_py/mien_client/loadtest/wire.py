@@ -119,15 +119,22 @@ def _gaze_offset(data: bytes, pos: int, mask: int) -> int:
     return pos + (1 + 2 * data[pos] if form == 3 else 2 * form) + (1 if mask & 4 else 0)
 
 
-def _snapshot_gazes(payload: bytes, probes: int, held: dict[int, list[int]]) -> None:
-    """Reset ``held`` to the probes' gaze codes in a Snapshot."""
+def _snapshot_gazes(
+    payload: bytes, probes: int, held: dict[int, list[int]], members: set[int] | None
+) -> None:
+    """Reset ``held`` to the probes' gaze codes in a Snapshot (and ``members`` to its
+    members)."""
     pos = _varint(payload, 1)[1] + 2  # epoch, seq
-    members, pos = _varint(payload, pos)
+    count, pos = _varint(payload, pos)
     held.clear()
-    for _ in range(members):
+    if members is not None:
+        members.clear()
+    for _ in range(count):
         slot, pos = _varint(payload, pos)
         if slot < probes:
             held[slot] = [0, 0]
+        if members is not None:
+            members.add(slot)
         pos += 1 + payload[pos]
     entries, pos = _varint(payload, pos)
     mask = 0
@@ -146,13 +153,19 @@ def _snapshot_gazes(payload: bytes, probes: int, held: dict[int, list[int]]) -> 
         pos += _entry_size(payload, pos, mask)
 
 
-def mien_probe(payload: bytes, probes: int, held: dict[int, list[int]]) -> list[tuple[int, int]]:
+def mien_probe(
+    payload: bytes,
+    probes: int,
+    held: dict[int, list[int]],
+    members: set[int] | None = None,
+) -> list[tuple[int, int]]:
     """(probe slot, counter) for each probe (slots below ``probes``) whose gaze a RoomFrame
     updates, absolute or as a delta against ``held`` (probe slot -> gaze codes, kept
-    up to date here from Snapshots, joins, leaves and entries)."""
+    up to date here from Snapshots, joins, leaves and entries). ``members``, if given, is
+    kept as the slots the room has announced."""
     first = payload[0]
     if first == 0x01:
-        _snapshot_gazes(payload, probes, held)
+        _snapshot_gazes(payload, probes, held, members)
         return []
     if not first & 0x80:
         return []
@@ -167,11 +180,15 @@ def mien_probe(payload: bytes, probes: int, held: dict[int, list[int]]) -> list[
         for _ in range(count):
             slot, pos = _varint(payload, pos)
             held.pop(slot, None)
+            if members is not None:
+                members.discard(slot)
         count, pos = _varint(payload, pos)
         for _ in range(count):
             slot, pos = _varint(payload, pos)
             if slot < probes:
                 held[slot] = [0, 0]
+            if members is not None:
+                members.add(slot)
             pos += 1 + payload[pos]
     out: list[tuple[int, int]] = []
     mask = 0
@@ -231,7 +248,9 @@ def naive_counts(payload: bytes) -> int:
     return 1
 
 
-def naive_probe(payload: bytes, probes: int, held: dict[int, list[int]]) -> list[tuple[int, int]]:
+def naive_probe(
+    payload: bytes, probes: int, held: dict[int, list[int]], members: set[int] | None = None
+) -> list[tuple[int, int]]:
     # b'{"slot":N,' with N a digit below 10 (probes are the first few slots)
     if len(payload) > 10 and payload[9] == 0x2C and payload[8] - 48 < probes:
         obj = json.loads(payload)
@@ -277,7 +296,9 @@ def ws13_counts(payload: bytes) -> int:
     return 1
 
 
-def ws13_probe(payload: bytes, probes: int, held: dict[int, list[int]]) -> list[tuple[int, int]]:
+def ws13_probe(
+    payload: bytes, probes: int, held: dict[int, list[int]], members: set[int] | None = None
+) -> list[tuple[int, int]]:
     if len(payload) == 13 and payload[0] < probes and payload[1] == 0:
         x, y = struct.unpack_from("<bb", payload, 6)
         return [(payload[0], gaze_counter(x, y))]
@@ -288,7 +309,7 @@ def ws13_probe(payload: bytes, probes: int, held: dict[int, list[int]]) -> list[
 class Target:
     name: str
     counts: Callable[[bytes], int]
-    probe: Callable[[bytes, int, dict[int, list[int]]], list[tuple[int, int]]]
+    probe: Callable[[bytes, int, dict[int, list[int]], set[int] | None], list[tuple[int, int]]]
 
 
 TARGET = {
