@@ -50,10 +50,7 @@ def encode_control(msg: ControlMessage) -> str:
             "type": "roster",
             "version": msg.version,
             "room": msg.room,
-            "members": [
-                {"slot": m.slot, "avatar_id": m.avatar_id, "assets": dict(m.assets)}
-                for m in msg.members
-            ],
+            "members": _members_json(msg.members),
             "driven": list(msg.driven),
             "expression_library": msg.expression_library,
         }
@@ -62,10 +59,7 @@ def encode_control(msg: ControlMessage) -> str:
             "type": "roster_update",
             "version": msg.version,
             "room": msg.room,
-            "members": [
-                {"slot": m.slot, "avatar_id": m.avatar_id, "assets": dict(m.assets)}
-                for m in msg.members
-            ],
+            "members": _members_json(msg.members),
             "left": list(msg.left),
             "expression_library": msg.expression_library,
         }
@@ -79,6 +73,10 @@ def encode_control(msg: ControlMessage) -> str:
     except RemoteProtocolError as exc:
         raise LocalProtocolError(f"cannot encode {type(msg).__name__}: {exc.message}") from exc
     return text
+
+
+def _members_json(members: tuple[Member, ...]) -> list[dict[str, Any]]:
+    return [{"slot": m.slot, "avatar_id": m.avatar_id, "assets": dict(m.assets)} for m in members]
 
 
 def decode_control(text: str | bytes, max_size: int = MAX_ROSTER_SIZE) -> ControlMessage:

@@ -8,9 +8,10 @@ import json
 from typing import Any
 
 import pytest
+import vector_checks
 
 from mien_protocol import vectors
-from mien_protocol.codec import PROTOCOL_VERSION, SUPPORTED_VERSIONS, decode, encode
+from mien_protocol.codec import decode, encode
 from mien_protocol.data import vectors_dir
 from mien_protocol.errors import LocalProtocolError, RemoteProtocolError
 from mien_protocol.messages import MAX_SLOTS_V2, Fields, RoomFrame, Snapshot, StateUpdate
@@ -18,45 +19,19 @@ from mien_protocol.messages import MAX_SLOTS_V2, Fields, RoomFrame, Snapshot, St
 V = 2
 
 
-def _load(name: str) -> list[dict[str, Any]]:
-    doc: dict[str, Any] = json.loads((vectors_dir() / name).read_text(encoding="ascii"))
-    assert doc["version"] == V and "SPEC.md" in doc["format"]
-    vs: list[dict[str, Any]] = doc["vectors"]
-    return vs
-
-
-VALID = _load("codec_v2_valid.json")
-INVALID = _load("codec_v2_invalid.json")
-
-
-def _ids(vs: list[dict[str, Any]]) -> list[str]:
-    return [v["name"] for v in vs]
-
-
-def test_version_2_and_1_are_still_spoken() -> None:
-    assert PROTOCOL_VERSION == 3 and SUPPORTED_VERSIONS == (1, 2, 3)
+VALID = vector_checks.load("codec_v2_valid.json", V)
+INVALID = vector_checks.load("codec_v2_invalid.json", V)
+_ids = vector_checks.ids
 
 
 @pytest.mark.parametrize("vector", VALID, ids=_ids(VALID))
 def test_valid_vector_round_trips_both_ways(vector: dict[str, Any]) -> None:
-    data = bytes.fromhex(vector["hex"])
-    msg = vectors.message_from_json(vector["message"])
-    assert decode(data, V) == msg
-    assert encode(msg, V) == data
-    for n in range(len(data)):
-        with pytest.raises(RemoteProtocolError, match="truncated"):
-            decode(data[:n], V)
-    for extra in (b"\x00", b"\x80\x01"):
-        with pytest.raises(RemoteProtocolError, match="trailing"):
-            decode(data + extra, V)
+    vector_checks.check_valid(vector, V)
 
 
 @pytest.mark.parametrize("vector", INVALID, ids=_ids(INVALID))
 def test_invalid_vector_fails_with_its_code_and_message(vector: dict[str, Any]) -> None:
-    with pytest.raises(RemoteProtocolError) as info:
-        decode(bytes.fromhex(vector["hex"]), V)
-    assert info.value.code == vector["code"]
-    assert vector["error"] in info.value.message
+    vector_checks.check_invalid(vector, V)
 
 
 def _v1_vectors() -> list[dict[str, Any]]:

@@ -119,16 +119,16 @@ def _gaze_offset(data: bytes, pos: int, mask: int) -> int:
     return pos + (1 + 2 * data[pos] if form == 3 else 2 * form) + (1 if mask & 4 else 0)
 
 
-def _snapshot_gazes(
-    payload: bytes, probes: int, held: dict[int, list[int]], members: set[int] | None
-) -> None:
-    """Reset ``held`` to the probes' gaze codes in a Snapshot (and ``members`` to its
-    members)."""
-    pos = _varint(payload, 1)[1] + 2  # epoch, seq
+def _joins(
+    payload: bytes,
+    pos: int,
+    probes: int,
+    held: dict[int, list[int]],
+    members: set[int] | None,
+) -> int:
+    """Read a join list (count, then slot, id length, id each): a joined probe starts at
+    gaze 0, 0. Returns the position after it."""
     count, pos = _varint(payload, pos)
-    held.clear()
-    if members is not None:
-        members.clear()
     for _ in range(count):
         slot, pos = _varint(payload, pos)
         if slot < probes:
@@ -136,60 +136,14 @@ def _snapshot_gazes(
         if members is not None:
             members.add(slot)
         pos += 1 + payload[pos]
-    entries, pos = _varint(payload, pos)
-    mask = 0
-    for _ in range(entries):
-        b = payload[pos]
-        slot = b & 0x7F
-        if slot >= probes or slot == 0x7F:
-            break
-        pos += 1
-        if not b & 0x80:
-            mask = payload[pos]
-            pos += 1
-        if mask & 8:
-            x, y = struct.unpack_from("<bb", payload, _gaze_offset(payload, pos, mask))
-            held[slot] = [x, y]
-        pos += _entry_size(payload, pos, mask)
+    return pos
 
 
-def mien_probe(
-    payload: bytes,
-    probes: int,
-    held: dict[int, list[int]],
-    members: set[int] | None = None,
+def _entries(
+    payload: bytes, pos: int, n: int, probes: int, held: dict[int, list[int]]
 ) -> list[tuple[int, int]]:
-    """(probe slot, counter) for each probe (slots below ``probes``) whose gaze a RoomFrame
-    updates, absolute or as a delta against ``held`` (probe slot -> gaze codes, kept
-    up to date here from Snapshots, joins, leaves and entries). ``members``, if given, is
-    kept as the slots the room has announced."""
-    first = payload[0]
-    if first == 0x01:
-        _snapshot_gazes(payload, probes, held, members)
-        return []
-    if not first & 0x80:
-        return []
-    n = first & 0x3F
-    pos = 1
-    if n == 63:
-        extra, pos = _varint(payload, 1)
-        n += extra
-    pos = _varint(payload, pos)[1] + 2  # epoch, seq
-    if first & 0x40:  # presence: leaves, then joins (a joined slot starts at gaze 0, 0)
-        count, pos = _varint(payload, pos)
-        for _ in range(count):
-            slot, pos = _varint(payload, pos)
-            held.pop(slot, None)
-            if members is not None:
-                members.discard(slot)
-        count, pos = _varint(payload, pos)
-        for _ in range(count):
-            slot, pos = _varint(payload, pos)
-            if slot < probes:
-                held[slot] = [0, 0]
-            if members is not None:
-                members.add(slot)
-            pos += 1 + payload[pos]
+    """The probes' gaze in the first of ``n`` entries (probes hold the lowest slots),
+    absolute or as deltas against ``held``: (slot, counter) for each, ``held`` updated."""
     out: list[tuple[int, int]] = []
     mask = 0
     for _ in range(n):
@@ -217,6 +171,44 @@ def mien_probe(
             out.append((slot, gaze_counter(x, y)))
         pos += _entry_size(payload, pos, mask)
     return out
+
+
+def mien_probe(
+    payload: bytes,
+    probes: int,
+    held: dict[int, list[int]],
+    members: set[int] | None = None,
+) -> list[tuple[int, int]]:
+    """(probe slot, counter) for each probe (slots below ``probes``) whose gaze a RoomFrame
+    updates, absolute or as a delta against ``held`` (probe slot -> gaze codes, kept
+    up to date here from Snapshots, joins, leaves and entries). ``members``, if given, is
+    kept as the slots the room has announced."""
+    first = payload[0]
+    if first == 0x01:  # a Snapshot: what is held starts again from it (not an arrival)
+        held.clear()
+        if members is not None:
+            members.clear()
+        pos = _joins(payload, _varint(payload, 1)[1] + 2, probes, held, members)
+        n, pos = _varint(payload, pos)
+        _entries(payload, pos, n, probes, held)
+        return []
+    if not first & 0x80:
+        return []
+    n = first & 0x3F
+    pos = 1
+    if n == 63:
+        extra, pos = _varint(payload, 1)
+        n += extra
+    pos = _varint(payload, pos)[1] + 2  # epoch, seq
+    if first & 0x40:  # presence: leaves, then joins
+        count, pos = _varint(payload, pos)
+        for _ in range(count):
+            slot, pos = _varint(payload, pos)
+            held.pop(slot, None)
+            if members is not None:
+                members.discard(slot)
+        pos = _joins(payload, pos, probes, held, members)
+    return _entries(payload, pos, n, probes, held)
 
 
 def mien_update(slot: int, fields: Fields) -> bytes:
