@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -16,11 +15,8 @@ from browser_helpers import (
     SECRET,
     create_room,
     errors_in,
-    launch_browser,
     open_room_page,
-    playwright_or_skip,
     room_link,
-    running_server,
     upload_bundle,
     wait_members,
 )
@@ -40,12 +36,6 @@ RECONNECTED = "Reconnected."
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    with running_server(tmp_path_factory.mktemp("server")) as srv:
-        yield srv
-
-
-@pytest.fixture(scope="module")
 def faces(server: Any, tmp_path_factory: pytest.TempPathFactory) -> list[dict[str, Any]]:
     root = tmp_path_factory.mktemp("bundles")
     out = []
@@ -54,15 +44,6 @@ def faces(server: Any, tmp_path_factory: pytest.TempPathFactory) -> list[dict[st
         make_bundle(im, pupils, nose=nose, name=f"synthetic-{seed}").write(root / str(seed))
         out.append(upload_bundle(server.url, root / str(seed)))
     return out
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    sync_playwright = playwright_or_skip()
-    with sync_playwright() as p:
-        br = launch_browser(p)
-        yield br
-        br.close()
 
 
 def message_is(page: Any, text: str, timeout_s: float = 15.0) -> None:

@@ -4,18 +4,14 @@ and a shader that fails to compile is reported with its numbered source lines.""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
 from browser_helpers import (
     create_room,
     errors_in,
-    launch_browser,
     open_room_page,
-    playwright_or_skip,
     room_link,
-    running_server,
     wait_members,
 )
 
@@ -23,21 +19,6 @@ from mien_face.demo import PORTRAITS, portrait_path
 from mien_face.render.renderer import shader_source
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    with running_server(tmp_path_factory.mktemp("server")) as srv:
-        yield srv
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    sync_playwright = playwright_or_skip()
-    with sync_playwright() as p:
-        br = launch_browser(p)
-        yield br
-        br.close()
 
 
 def test_photo_with_clicked_pupils_becomes_my_face(server: Any, browser: Any) -> None:

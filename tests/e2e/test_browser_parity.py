@@ -23,7 +23,6 @@ from browser_helpers import (
     launch_browser,
     open_page,
     playwright_or_skip,
-    running_server,
     upload_bundle,
 )
 from PIL import Image, ImageDraw
@@ -91,12 +90,6 @@ def bundles(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         im, pupils, nose=nose, eyes_closed=closed, wrinkles=_wrinkles(im.size), name="synthetic-5"
     ).write(root / "synthetic")
     return {"astronaut": root / "astronaut", "synthetic": root / "synthetic"}
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    with running_server(tmp_path_factory.mktemp("server")) as srv:
-        yield srv
 
 
 @pytest.fixture(scope="module")

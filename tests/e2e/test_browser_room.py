@@ -20,9 +20,7 @@ from browser_helpers import (
     create_room,
     decode_pixels,
     errors_in,
-    launch_browser,
     open_room_page,
-    playwright_or_skip,
     room_link,
     running_server,
     upload_bundle,
@@ -59,15 +57,6 @@ def faces(server: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, di
     closed, _, _ = make_face(2, closed=True)
     make_bundle(im, pupils, nose=nose, eyes_closed=closed, name="synthetic-2").write(root / "b")
     return {"a": upload_bundle(server.url, root / "a"), "b": upload_bundle(server.url, root / "b")}
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
-    sync_playwright = playwright_or_skip()
-    with sync_playwright() as p:
-        br = launch_browser(p)
-        yield br
-        br.close()
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +24,6 @@ from browser_helpers import (
     open_room_page,
     playwright_or_skip,
     room_link,
-    running_server,
     upload_bundle,
     wait_members,
 )
@@ -43,12 +41,6 @@ LOOKS = [
     {"expressions": {7: 1.0}, "gaze": (0.7, 0.0), "head": (15.0, -5.0, 4.0)},
     {"expressions": {1: 0.8}, "gaze": (0.0, -0.5), "head": (0.0, -10.0, -6.0)},
 ]
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    with running_server(tmp_path_factory.mktemp("server")) as srv:
-        yield srv
 
 
 def test_room_screenshot(server: Any, tmp_path: Path) -> None:

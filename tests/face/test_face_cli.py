@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import io
 import json
-import struct
 import subprocess
 import sys
-import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
+from png_samples import decompression_bomb
 from portraits import ASTRONAUT, ASTRONAUT_NOSE, ASTRONAUT_PUPILS
 
 from mien_face.bundle import Bundle
@@ -112,23 +111,6 @@ def png_bytes(size: tuple[int, int], colour: int = 128) -> bytes:
     return buf.getvalue()
 
 
-def bomb() -> bytes:
-    """A 30000×30000 1-bit PNG of zeros: 100 kB on disk, 112 MB decoded."""
-    w = h = 30000
-    raw = zlib.compress(b"".join(b"\0" + bytes((w + 7) // 8) for _ in range(h)), 9)
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (
-            struct.pack(">I", len(data))
-            + kind
-            + data
-            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-        )
-
-    ihdr = struct.pack(">IIBBBBB", w, h, 1, 0, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", raw) + chunk(b"IEND", b"")
-
-
 @pytest.mark.parametrize(
     ("setup", "args", "message"),
     [
@@ -138,7 +120,7 @@ def bomb() -> bytes:
             "is not a PNG or JPEG image",
         ),
         (
-            lambda d: (d / "x.png").write_bytes(bomb()),
+            lambda d: (d / "x.png").write_bytes(decompression_bomb()),
             ["x.png", "--pupils", "1,1,50,1"],
             "decompression bomb refused",
         ),

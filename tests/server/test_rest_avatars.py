@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import httpx
 import pytest
 from PIL import Image
+from png_samples import oversized_header
 
 if TYPE_CHECKING:  # conftest is not importable by name (tests/face has one too)
     from conftest import LiveServer, Portrait
@@ -173,24 +174,6 @@ def gif_bytes() -> bytes:
     return buf.getvalue()
 
 
-def bomb_png(w: int = 30000, h: int = 30000) -> bytes:
-    """A tiny PNG whose header declares w×h pixels (a decompression bomb)."""
-    import struct
-    import zlib
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return (
-            struct.pack(">I", len(data))
-            + kind
-            + data
-            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-        )
-
-    ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
-    idat = zlib.compress(b"\x00" * (w + 1) * 4)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
-
-
 @pytest.mark.usefixtures("unchanged")
 @pytest.mark.parametrize(
     ("photo", "form", "code"),
@@ -219,7 +202,7 @@ def test_bad_photo_upload_refused(
     elif photo == "truncated":
         photo = astronaut.data[: len(astronaut.data) // 3]
     elif photo == "bomb":
-        photo = bomb_png()
+        photo = oversized_header()
     elif photo == "huge":
         photo = png_bytes((4097, 4097))
     r = client.post("/api/avatars", data=data, files={"photo": ("p.png", photo, "image/png")})
