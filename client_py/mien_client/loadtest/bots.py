@@ -172,6 +172,7 @@ class Worker:
             "client_skipped": 0,
         }
         self.total_messages = 0
+        self.rx_bytes = 0  # bytes read, for the runner's "has the room gone quiet" check
         self.rnd = random.Random(cfg.get("seed", 0))
         self.sent_log: list[tuple[int, int, int, float]] = []  # room, probe, k, t
         self.recv_log: list[tuple[int, int, int, float]] = []  # room, slot, k, t
@@ -190,8 +191,13 @@ class Worker:
         """Keep reading the sockets until the runner's ``GO <t>`` line arrives."""
         self.sel.register(sys.stdin, selectors.EVENT_READ, None)
         told: dict[int, int] = {}
+        next_quiet = time.monotonic() + 0.25
         try:
             while True:
+                if time.monotonic() >= next_quiet:  # bytes read in the last quarter second
+                    next_quiet += 0.25
+                    print(f"Q {self.rx_bytes}", flush=True)
+                    self.rx_bytes = 0
                 # how many avatars each room shows its recording bots (the runner waits for
                 # all of them: a burst of joins is announced over a few seconds)
                 for bot in self.bots:
@@ -306,6 +312,7 @@ class Worker:
             self.lost(bot, "closed by the server")
             return
         bot.rx += chunk
+        self.rx_bytes += len(chunk)
         self.parse(bot, now, measuring)
 
     def parse(self, bot: Bot, now: float, measuring: bool) -> None:

@@ -163,6 +163,7 @@ class WorkerProc:
     lines: list[str] = field(default_factory=list)
     progress: int = 0
     visible: dict[int, int] = field(default_factory=dict)  # room -> avatars its bots see
+    quiet: list[int] = field(default_factory=list)  # bytes read per quarter second, latest last
     ready: threading.Event = field(default_factory=threading.Event)
     done: threading.Event = field(default_factory=threading.Event)
     result: dict[str, Any] | None = None
@@ -175,6 +176,8 @@ class WorkerProc:
                     self.ready.set()
                 elif line.startswith("P "):
                     self.progress = int(line.split()[1])
+                elif line.startswith("Q "):
+                    self.quiet = [*self.quiet[-3:], int(line.split()[1])]
                 elif line.startswith("V "):
                     room, n = (int(x) for x in line.split()[1:3])
                     self.visible[room] = max(n, self.visible.get(room, 0))
@@ -211,8 +214,9 @@ def _start_worker(cfg: dict[str, Any]) -> WorkerProc:
 def plan(
     opts: Options, rooms: list[setup.Room] | None, processes: int
 ) -> list[list[dict[str, Any]]]:
-    """Bot specs per worker. Worker 0 holds every room's probe bots and joins first, so
-    the probes' avatars get a room's lowest slots (0..probes-1)."""
+    """Bot specs per worker. Worker 0 holds every room's probe bots and recording bots
+    (the receivers that note probe arrivals) and joins first, so the probes' avatars get a
+    room's lowest slots (0..probes-1)."""
     clients = opts.clients if opts.clients is not None else opts.avatars
     per: list[list[dict[str, Any]]] = [[] for _ in range(processes)]
     parts = setup.split(opts.avatars, clients)
@@ -229,12 +233,17 @@ def plan(
                 spec["token"] = rooms[r].tokens[c]
             else:
                 spec["slots"] = avatars  # peers: the slot is the avatar's index
-            if any(i < opts.probes for i in avatars):
+            if any(i < opts.probes for i in avatars) or spec["record"]:
+                # the probes' senders and receivers share a light process of their own,
+                # so a latency reading is the server's, not a loaded bot loop's
                 per[0].append(spec)
             else:
                 per[1 + rest % (processes - 1) if processes > 1 else 0].append(spec)
                 rest += 1
     return per
+
+
+QUIET_BYTES = 64 * 1024  # a bot process reading less per quarter second: setup is done
 
 
 def _wait_announced(workers: list[WorkerProc], opts: Options, limit: float) -> None:
@@ -244,14 +253,21 @@ def _wait_announced(workers: list[WorkerProc], opts: Options, limit: float) -> N
     deadline = time.monotonic() + limit
     while True:
         seen = [max((w.visible.get(r, 0) for w in workers), default=0) for r in range(opts.rooms)]
-        if min(seen) >= opts.avatars:
+        # and until the joins' traffic (Rosters to every newcomer, the updates to everyone)
+        # has drained: two quiet quarter-seconds in every bot process
+        quiet = all(len(w.quiet) >= 2 and max(w.quiet[-2:]) < QUIET_BYTES for w in workers)
+        if min(seen) >= opts.avatars and quiet:
             return
         if time.monotonic() > deadline:
             raise LoadTestError(
                 f"the rooms show {min(seen)} of {opts.avatars} avatars after {limit:.0f} s"
+                + ("" if quiet else " and the joins' traffic has not drained")
             )
         if opts.progress:
-            sys.stderr.write(f"\rwaiting for the joins to be announced: {min(seen)}/{opts.avatars}")
+            sys.stderr.write(
+                f"\rwaiting for the joins to be announced: {min(seen)}/{opts.avatars}"
+                + ("" if quiet else ", and their traffic to drain")
+            )
             sys.stderr.flush()
         time.sleep(0.1)
 
