@@ -361,24 +361,19 @@ def read_delta(r: Reader, mask: int) -> Delta:
         nib.append(b >> 4)
     if n % 2 and nib.pop():
         raise RemoteProtocolError("non-canonical delta: the pad nibble is not 0")
-    signed = [x - 16 if x > 7 else x for x in nib]
-    pos = 0
+    it = iter(nib)  # in mask-bit order; every field but the eyelids is a signed step
 
-    def take(k: int) -> list[int]:
-        nonlocal pos
-        pos += k
-        return signed[pos - k : pos]
+    def step() -> int:
+        x = next(it)
+        return x - 16 if x > 7 else x
 
     form = mask & EXPR_FORM
-    expressions = tuple(take(form)) if form else None
-    eyes: tuple[int, int] | None = None
-    if mask & EYES:
-        eyes = (nib[pos], nib[pos + 1])
-        pos += 2
-    gaze = (lambda g: (g[0], g[1]))(take(2)) if mask & GAZE else None
-    gaze_speed = take(1)[0] if mask & GAZE_SPEED else None
-    head = (lambda h: (h[0], h[1], h[2]))(take(3)) if mask & HEAD else None
-    wrinkle = take(1)[0] if mask & WRINKLE else None
+    expressions = tuple(step() for _ in range(form)) if form else None
+    eyes = (next(it), next(it)) if mask & EYES else None
+    gaze = (step(), step()) if mask & GAZE else None
+    gaze_speed = step() if mask & GAZE_SPEED else None
+    head = (step(), step(), step()) if mask & HEAD else None
+    wrinkle = step() if mask & WRINKLE else None
     return Delta(expressions, eyes, gaze, gaze_speed, head, wrinkle)
 
 
