@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mien_protocol import blocks, vectors
-from mien_protocol.codec import decode, encode
+from mien_protocol.codec import PROTOCOL_VERSION, SUPPORTED_VERSIONS, decode, encode
 from mien_protocol.data import vectors_dir
 from mien_protocol.errors import LocalProtocolError, RemoteProtocolError
 from mien_protocol.messages import (
@@ -41,6 +41,10 @@ V = 3
 VALID = vector_checks.load("codec_v3_valid.json", V)
 INVALID = vector_checks.load("codec_v3_invalid.json", V)
 _ids = vector_checks.ids
+
+
+def test_version_3_is_spoken_and_2_and_1_still_are() -> None:
+    assert PROTOCOL_VERSION == V and SUPPORTED_VERSIONS == (1, 2, 3)
 
 
 @pytest.mark.parametrize("vector", VALID, ids=_ids(VALID))
