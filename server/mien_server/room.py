@@ -342,17 +342,16 @@ class Room:
             self._published_at = now if now is not None else 0.0
             joins = [Join(s, self.seats[s].avatar_id) for s in sorted(self._joined)]
             leaves = sorted(self._left)
-            update = RosterUpdate(
-                DELTA_VERSION,
-                self.id,
-                tuple(
-                    Member(s, self.seats[s].avatar_id, self.seats[s].assets)
-                    for s in sorted(self._joined)
-                ),
-                tuple(leaves),
-                self.library_version,
-            )
-            self._update = (before, encode_control(update))
+            self._update = None
+            if self.v3_members:  # only they take updates; the others get whole Rosters
+                update = RosterUpdate(
+                    DELTA_VERSION,
+                    self.id,
+                    tuple(Member(j.slot, j.avatar_id, self.seats[j.slot].assets) for j in joins),
+                    tuple(leaves),
+                    self.library_version,
+                )
+                self._update = (before, encode_control(update))
             ready = sorted(pending.items())
             pending.clear()
             for s in leaves:
@@ -383,27 +382,22 @@ class Room:
         frame = blocks.encode_room_frame_blocks(self.epoch, seq, ready, section)
         states = self._state
         default = blocks.DEFAULT_PARTS
-        overlay = blocks.overlay
-        frame_v3 = b""
-        if self.v3_members:
-            delta_block = blocks.delta_block
-            entries: list[tuple[int, bytes]] = []
-            for s, b in ready:
-                state = states.get(s)
-                if state is None:
-                    state = states[s] = list(default)
+        overlay, delta_block = blocks.overlay, blocks.delta_block
+        # v3 entries: each block as a delta against the state before it, where it fits
+        entries: list[tuple[int, bytes]] | None = [] if self.v3_members else None
+        for s, b in ready:
+            state = states.get(s)
+            if state is None:
+                state = states[s] = list(default)
+            if entries is not None:
                 d = delta_block(state, b)
                 entries.append((s, b if d is None else d))
-                overlay(state, b)
+            overlay(state, b)
+        frame_v3 = b""
+        if entries is not None:
             frame_v3 = blocks.encode_room_frame_blocks(
                 self.epoch, seq, entries, section, DELTA_VERSION
             )
-        else:
-            for s, b in ready:
-                state = states.get(s)
-                if state is None:
-                    state = states[s] = list(default)
-                overlay(state, b)
         self.seq = seq
         self._snapshot = None
         return Flush(seq, frame, len(ready), len(joins), len(leaves), frame_v3)

@@ -45,9 +45,9 @@ AFTER_CLOSE_BYTES = 16 * 1024  # what a peer may still send after our close fram
 # every probe interval. Every websocket client answers a Ping in stream order when it
 # reads it, so the Pong says the member has read everything written before it. A member
 # whose probe is unanswered for longer than its round trip (the least seen lately) plus
-# its lag limit is not up to date: kernel
-# buffers (ours and the client's) hold the frames it has not read, and more would only
-# queue behind them, so it is skipped and later gets one Snapshot (latest state wins).
+# its lag limit is not up to date: kernel buffers (ours and the client's) hold the frames
+# it has not read, and more would only queue behind them, so it is skipped and later gets
+# one Snapshot (latest state wins).
 PROBE_TAG = b"mien"
 PROBE_BYTES = 2048  # big frames: a probe about every tick (probe_every)
 PROBE_IDLE_S = 0.5  # small frames: still a probe this often (12 B/s down, 12 up)
@@ -81,7 +81,6 @@ class Connection:
         "probe_at",
         "probe_every",
         "probe_n",
-        "probe_rtt",
         "probe_sent",
         "proto",
         "transport",
@@ -94,7 +93,7 @@ class Connection:
         proto: Any,
         address: str,
         *,
-        lag_limit: float = 0.05,
+        lag_limit: float = 0.75 / 30,  # the settings' defaults: 0.75 of a 30 Hz tick
         probe_every: float = 1 / 30,
     ) -> None:
         self._send = send
@@ -110,7 +109,6 @@ class Connection:
         self.probe_sent: float | None = None
         self.probe_at = -1e9  # when the last probe went out
         self.probe_n = 0
-        self.probe_rtt = 0.0  # the last answered probe's round trip (s)
         self.min_rtt = 0.0  # the least round trip lately: the network's share of a wait
         self.unprobed = 0  # bytes written since the last probe
         if proto is not None:
@@ -128,7 +126,7 @@ class Connection:
             return False
         t = self.transport
         if t is not None:
-            if self.probe_sent is not None and self.lagging():
+            if self.lagging():
                 return False
             return t.get_write_buffer_size() == 0 and not t.is_closing()
         return not self._busy
@@ -155,7 +153,7 @@ class Connection:
 
     def _answered(self, n: int) -> None:
         if n == self.probe_n and self.probe_sent is not None:
-            rtt = self.probe_rtt = time.monotonic() - self.probe_sent
+            rtt = time.monotonic() - self.probe_sent
             self.probe_sent = None
             # the least round trip, allowed to rise slowly (doubles in ~700 probes) so a
             # path that got longer is learnt; the first answer sets it
