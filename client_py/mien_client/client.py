@@ -55,6 +55,7 @@ FATAL_CODES = frozenset(
         CloseCode.BAD_TOKEN,
         CloseCode.UNKNOWN_ROOM,
         CloseCode.UNKNOWN_AVATAR,
+        CloseCode.AVATAR_DELETED,
         CloseCode.POLICY_VIOLATION,
         CloseCode.MESSAGE_TOO_BIG,
         CloseCode.PROTOCOL_ERROR,

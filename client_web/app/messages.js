@@ -10,6 +10,7 @@ export const TEXT = Object.freeze({
   lost: "Connection lost. Reconnecting…",
   reconnected: "Reconnected.",
   unknownAvatar: "Your avatar is no longer on the server. Pick or create another one.",
+  avatarDeleted: "Your avatar was deleted. Pick or create another one.",
   takenOver: "Your avatar was taken over by another window.",
   version: "This page is out of date. Reload it.",
   noWebGL: "This browser has no WebGL 2: the faces cannot be drawn.",
@@ -24,6 +25,7 @@ const FATAL = {
   [CloseCode.ROOM_FULL]: TEXT.roomFull,
   [CloseCode.UNKNOWN_ROOM]: TEXT.unknownRoom,
   [CloseCode.UNKNOWN_AVATAR]: TEXT.unknownAvatar,
+  [CloseCode.AVATAR_DELETED]: TEXT.avatarDeleted,
   [CloseCode.VERSION_UNSUPPORTED]: TEXT.version,
 };
 

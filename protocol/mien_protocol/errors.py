@@ -32,6 +32,7 @@ class CloseCode(IntEnum):
     UNKNOWN_AVATAR = 4005
     SLOW_CONSUMER = 4007
     RATE_LIMITED = 4008
+    AVATAR_DELETED = 4404
     PROTOCOL_ERROR = 4400
     VERSION_UNSUPPORTED = 4426
 
@@ -55,6 +56,7 @@ _REASONS: dict[CloseCode, str] = {
     CloseCode.UNKNOWN_AVATAR: "unknown avatar",
     CloseCode.SLOW_CONSUMER: "too slow, reconnect",
     CloseCode.RATE_LIMITED: "rate limited",
+    CloseCode.AVATAR_DELETED: "avatar deleted",
     CloseCode.PROTOCOL_ERROR: "protocol error",
     CloseCode.VERSION_UNSUPPORTED: "protocol version unsupported",
 }

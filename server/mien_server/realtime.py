@@ -616,6 +616,26 @@ class Realtime:
                 told += 1
         return told
 
+    def end_avatar(self, avatar_id: str, code: CloseCode, reason: str) -> int:
+        """An avatar is gone (deleted): close every connection on this node that drives
+        it with ``code`` and ``reason`` (an error message, then the close frame, through
+        the same path as any refusal), so its room announces the leave. -> connections
+        closed."""
+        ended = 0
+        for rr in list(self.rooms.values()):
+            slot = rr.room.by_avatar.get(avatar_id)
+            conn = None if slot is None else rr.room.driver.get(slot)
+            if not isinstance(conn, Connection) or conn.closed:
+                continue
+            r = Refusal(code, reason)
+            if conn.proto is not None:  # the endpoint's loop raises it (and counts it)
+                conn.proto._refuse(r)
+            else:
+                self.count_close(code)
+                asyncio.get_running_loop().create_task(conn.close(int(code), r.reason))
+            ended += 1
+        return ended
+
     def leave(self, session: Session) -> None:
         rr = session.runtime
         conn = session.conn

@@ -16,6 +16,7 @@ from typing import Annotated, Any, TypeVar
 from fastapi import APIRouter, Body, File, Form, Query, Request, Response, UploadFile
 
 from mien_face.fit import fit_photo
+from mien_protocol.errors import CloseCode
 from mien_server.api_models import Avatar, AvatarCreated, AvatarList, error_responses
 from mien_server.deps import ApiKeyGuard, AvatarId, OwnedAvatar, Services, ServicesDep, StoreDep
 from mien_server.errors import NotFound, Unprocessable
@@ -204,9 +205,13 @@ async def get_avatar(avatar_id: AvatarId, store: StoreDep) -> Avatar:
     response_class=Response,
     responses=error_responses(401, 403, 404, 422),
 )
-async def delete_avatar(avatar_id: OwnedAvatar, store: StoreDep) -> Response:
+async def delete_avatar(avatar_id: OwnedAvatar, store: StoreDep, request: Request) -> Response:
     if not await store.delete_avatar(avatar_id):
         raise NotFound(f"no avatar {avatar_id!r}")
+    # its live sessions end (close 4404) and their rooms announce the leave
+    request.app.state.realtime.end_avatar(
+        avatar_id, CloseCode.AVATAR_DELETED, f"avatar {avatar_id} was deleted"
+    )
     return Response(status_code=204)
 
 
