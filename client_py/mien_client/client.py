@@ -24,6 +24,7 @@ from types import TracebackType
 
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidStatus
+from websockets.typing import Subprotocol
 
 from mien_client.access import RoomAccess
 from mien_client.errors import ClientError, ConnectionFailed, JoinRefused
@@ -270,9 +271,16 @@ class RoomClient:
             invite=self.access.invite,
             avatars=self.avatars,
         )
-        url = f"{self.api.ws_url}/ws?token={token}"
+        # the token in the subprotocol list, not the URL (URLs land in access logs)
+        protocols = [Subprotocol("mien"), Subprotocol(f"mien.token.{token}")]
         try:
-            ws = await connect(url, open_timeout=10, compression=None, max_size=1 << 20)
+            ws = await connect(
+                f"{self.api.ws_url}/ws",
+                subprotocols=protocols,
+                open_timeout=10,
+                compression=None,
+                max_size=1 << 20,
+            )
         except InvalidStatus as e:
             raise JoinRefused(
                 e.response.status_code, e.response.body.decode(errors="replace")[:120]

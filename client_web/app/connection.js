@@ -1,9 +1,10 @@
-// The websocket shell: connects to /ws?token=..., says Hello, decodes what arrives and
-// hands it on, and reconnects with exponential backoff (0.5 s doubling to 10 s, with
-// jitter) when the connection drops — each attempt asks for a fresh join token, so a
-// server restart or an expired token does not strand the page. A close that reconnecting
-// cannot cure (bad or expired link, full room) stops it and says why. It speaks the newest
-// protocol version and steps down one when a server answers 4426 (version unsupported).
+// The websocket shell: connects to /ws (the token as subprotocol mien.token.<token>),
+// says Hello, decodes what arrives and hands it on, and reconnects with exponential
+// backoff (0.5 s doubling to 10 s, with jitter) when the connection drops — each attempt
+// asks for a fresh join token, so a server restart or an expired token does not strand
+// the page. A close that reconnecting cannot cure (bad or expired link, full room) stops
+// it and says why. It speaks the newest protocol version and steps down one when a server
+// answers 4426 (version unsupported).
 import { decode, decodeControl, encode, encodeControl, PROTOCOL_VERSION, SUPPORTED_VERSIONS } from "../codec.js";
 import { CloseCode } from "../errors.js";
 import { ApiError } from "./api.js";
@@ -80,7 +81,9 @@ export class Connection {
       return;
     }
     if (this.stopped) return;
-    const ws = new WebSocket(`${this.wsUrl}?token=${encodeURIComponent(token)}`);
+    // the join token rides in the subprotocol list, never in the URL (URLs land in
+    // proxies' access logs); the server selects "mien" (SPEC.md section 6)
+    const ws = new WebSocket(this.wsUrl, ["mien", `mien.token.${token}`]);
     ws.binaryType = "arraybuffer";
     this.ws = ws;
     let joined = false; // this connection's first roster opens it

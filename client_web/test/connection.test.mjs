@@ -8,8 +8,9 @@ import { TEXT } from "../app/messages.js";
 
 class FakeSocket {
   static all = [];
-  constructor(url) {
+  constructor(url, protocols) {
     this.url = url;
+    this.protocols = protocols;
     this.sent = [];
     this.readyState = 0;
     FakeSocket.all.push(this);
@@ -58,7 +59,8 @@ test("hello first with v4, then a step down to v3, v2 and v1 on each 4426", asyn
   const first = JSON.parse(FakeSocket.all[0].sent[0]);
   assert.equal(first.type, "hello");
   assert.equal(first.version, 4);
-  assert.equal(FakeSocket.all[0].url, "ws://h/ws?token=tok");
+  assert.equal(FakeSocket.all[0].url, "ws://h/ws", "no token in the URL (access logs)");
+  assert.deepEqual(FakeSocket.all[0].protocols, ["mien", "mien.token.tok"]);
   for (const [i, older] of [[0, 3], [1, 2], [2, 1]]) {
     FakeSocket.all[i].drop(4426, `version ${older + 1} not spoken`);
     await tick();

@@ -29,6 +29,7 @@ from mien_protocol.data import face_dir
 from mien_server import auth
 from mien_server.deps import Services
 from mien_server.errors import STATUS_CODES, BodyTooLarge, MienError
+from mien_server.forwarded import ForwardedHeaders, TrustedProxies
 from mien_server.realtime import Realtime
 from mien_server.routers import assets, avatars, expressions, health, landmarks, rooms
 from mien_server.settings import Settings
@@ -268,4 +269,6 @@ def create_app(settings: Settings) -> FastAPI:
     else:
         log.warning("the web client (package mien_web) is not installed: / serves nothing")
     app.add_middleware(BodyLimit, limit=settings.max_upload_bytes)
+    # outermost: the client is the forwarded one only from MIEN_TRUSTED_PROXIES
+    app.add_middleware(ForwardedHeaders, trusted=TrustedProxies.parse(settings.trusted_proxies))
     return app

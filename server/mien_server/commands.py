@@ -15,6 +15,7 @@ from typing import Any
 
 import uvicorn
 
+from mien_server import redact
 from mien_server.app import create_app
 from mien_server.settings import Settings
 from mien_server.ws import uvicorn_options
@@ -23,7 +24,9 @@ from mien_server.ws import uvicorn_options
 def uvicorn_config(settings: Settings, *, log_level: str = "info", **extra: Any) -> uvicorn.Config:
     """uvicorn options for ``create_app(settings)``: the realtime side's websocket protocol
     (stalled peers aborted, TCP_USER_TIMEOUT, one framing per broadcast), permessage-deflate
-    off (it doubles CPU and saves nothing on small binary frames), frame cap and pings."""
+    off (it doubles CPU and saves nothing on small binary frames), frame cap and pings;
+    the HTTP guards (http_guard.py); and no token in any log line (redact.py)."""
+    redact.install()
     return uvicorn.Config(
         create_app(settings),
         host=settings.host,

@@ -28,6 +28,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from fastapi import APIRouter
@@ -688,8 +689,7 @@ class WsEndpoint:
             lag_limit=rt.settings.max_lag_ticks * tick,
             probe_every=tick,
         )
-        query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
-        token = (query.get("token") or [""])[0]
+        token, accept = _join_token(scope)
         accepted = counted = joined = False
         try:
             async with asyncio.timeout(rt.settings.handshake_timeout_s):
@@ -702,7 +702,7 @@ class WsEndpoint:
                     await _deny(send, r.deny_status, r.reason)
                     return
                 counted = True
-                await send({"type": "websocket.accept"})
+                await send(accept)
                 accepted = True
                 hello = await _first_text(receive)
                 session = await rt.join(conn, ticket, hello)
@@ -720,7 +720,7 @@ class WsEndpoint:
             rt.count_close(why.close_code)
             if not accepted:
                 try:
-                    await send({"type": "websocket.accept"})
+                    await send(accept)
                 except Exception:
                     conn.closed = True
             await rt.refuse(conn, why, ticket if joined else None)
@@ -762,6 +762,28 @@ async def _first_text(receive: Receive) -> str | None:
     if text is None:
         raise Refusal(CloseCode.PROTOCOL_ERROR, "expected a hello text message first")
     return str(text)
+
+
+SUBPROTOCOL = "mien"  # the websocket subprotocol mien's clients offer (and the server selects)
+TOKEN_SUBPROTOCOL = "mien.token."  # offered beside it: mien.token.<join token>
+
+
+def _join_token(scope: Scope) -> tuple[str, dict[str, Any]]:
+    """The join token: from the subprotocol ``mien.token.<token>`` when the client offered
+    one (kept out of URLs, so out of every proxy's access log), else from ``?token=``; and
+    the accept message, which selects ``mien`` when it was offered (a browser fails a
+    handshake that offered subprotocols and got none back). SPEC.md section 6."""
+    offered = [str(p) for p in scope.get("subprotocols") or ()]
+    token = next(
+        (p[len(TOKEN_SUBPROTOCOL) :] for p in offered if p.startswith(TOKEN_SUBPROTOCOL)), None
+    )
+    if token is None:
+        query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
+        token = (query.get("token") or [""])[0]
+    accept: dict[str, Any] = {"type": "websocket.accept"}
+    if SUBPROTOCOL in offered:
+        accept["subprotocol"] = SUBPROTOCOL
+    return token, accept
 
 
 def _headers(scope: Scope) -> dict[str, str]:

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from .forwarded import TrustedProxies
 
 
 class Settings(BaseSettings):
@@ -44,11 +46,30 @@ class Settings(BaseSettings):
     max_members_per_room: int = 255
     max_connections_per_client: int = 64  # per remote address
     max_connections: int = 10000  # per node
+    # HTTP guards (http_guard.py): a request head must arrive within head_timeout_s and a
+    # body within body_timeout_s plus 1 s per body_min_bytes_per_s received, else the
+    # socket is closed (408); at most this many HTTP connections per remote address (None:
+    # max_connections_per_client), peers in trusted_proxies exempt
+    head_timeout_s: float = Field(default=10.0, gt=0)
+    body_timeout_s: float = Field(default=30.0, gt=0)
+    body_min_bytes_per_s: float = Field(default=32 * 1024, gt=0)
+    max_http_connections_per_client: int | None = Field(default=None, ge=1)
+    # proxies whose X-Forwarded-For / Forwarded are believed: a comma list of addresses or
+    # CIDRs (e.g. "10.0.0.0/8,192.0.2.7"); default none (forwarded.py)
+    trusted_proxies: str = ""
     ping_interval_s: float = 20.0
     ping_timeout_s: float = 20.0
     handshake_timeout_s: float = 10.0
     send_timeout_s: float = 10.0  # a member whose socket takes longer is dropped
     join_token_ttl_s: int = 24 * 3600
+
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _check_trusted_proxies(cls, value: str) -> str:
+        return str(TrustedProxies.parse(value))  # ValueError names the bad entry
+
+    def http_connections_per_client(self) -> int:
+        return self.max_http_connections_per_client or self.max_connections_per_client
 
     def sqlite_path(self) -> Path:
         return self.data_dir / "mien.db"

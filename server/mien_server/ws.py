@@ -35,7 +35,7 @@ from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIO
 
 from mien_protocol.errors import ProtocolError
 
-from . import framing
+from . import framing, http_guard
 from .errors import MienError, Refusal, refusal
 from .framing import Payload, apply_mask
 from .settings import Settings
@@ -439,11 +439,14 @@ def uvicorn_hook_problems() -> list[str]:
 
 def uvicorn_options(settings: Settings) -> dict[str, Any]:
     """Keyword arguments for ``uvicorn.Config``/``uvicorn.run`` that the realtime side
-    relies on: the protocol above, no permessage-deflate, the frame cap, keepalive."""
+    relies on: the protocol above, no permessage-deflate, the frame cap, keepalive; and
+    the HTTP side's guards (``http_guard.uvicorn_options``: deadlines, per-address cap,
+    the accept loop, no uvicorn proxy headers)."""
     return {
         "ws": websocket_protocol(settings),
         "ws_per_message_deflate": False,
         "ws_max_size": settings.max_frame_bytes,
         "ws_ping_interval": min(settings.ping_interval_s, 25.0),
         "ws_ping_timeout": min(settings.ping_timeout_s, 20.0),
+        **http_guard.uvicorn_options(settings),
     }
