@@ -102,6 +102,9 @@ class RoomClient:
         self.sent_updates = 0  # StateUpdates sent, and their bytes (websocket payloads)
         self.sent_bytes = 0
         self.last_error: ErrorMessage | None = None
+        # every dropped connection's close: (code, reason), oldest first (1012 "service
+        # restart" from a draining node reconnects at once, like any non-fatal close)
+        self.closes: list[tuple[int, str]] = []
         # v4: each driving member's link round trip to the server, ms by slot (the Latency
         # reports merged; a slot that left is dropped; empty until one comes, and with v1-v3)
         self.latency: dict[int, int] = {}
@@ -335,6 +338,7 @@ class RoomClient:
                 except ProtocolError as e:
                     await ws.close(int(e.code), e.message[:120])
                     refusal = JoinRefused(int(e.code), e.message)
+                self.closes.append((refusal.code, refusal.reason))
                 self._ready.clear()
                 self.view.synced = False  # until the next connection's Snapshot
                 self._ws = None

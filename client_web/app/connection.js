@@ -11,6 +11,10 @@ import { ApiError } from "./api.js";
 import { closeMeaning, TEXT, tokenErrorText } from "./messages.js";
 
 export const BACKOFF_S = [0.5, 1, 2, 4, 8, 10];
+// A 1012 (service restart: the node is draining, docs/DEPLOY.md) is no failure: the next
+// attempt goes at once, somewhere in RESTART_SPREAD_S so a node's members do not all rejoin
+// in the same instant, and a load balancer sends it to another node.
+export const RESTART_SPREAD_S = [0.05, 0.5];
 
 export class Connection {
   /** `getToken()` -> Promise<join token>; `claims()` -> [{avatar_id, owner_token}];
@@ -138,15 +142,23 @@ export class Connection {
         return;
       }
       this.reconnecting = this.everConnected || this.reconnecting;
-      this.retry();
+      this.retry(ev.code === CloseCode.SERVICE_RESTART);
     };
   }
 
-  retry() {
+  /** Schedule the next attempt: backoff, or (`restart`: the server said 1012) soon. */
+  retry(restart = false) {
     if (this.stopped) return;
-    const base = BACKOFF_S[Math.min(this.attempt, BACKOFF_S.length - 1)];
-    this.attempt += 1;
-    const delay = base * (0.75 + Math.random() * 0.5) * 1000;
+    let delay;
+    if (restart) {
+      const [lo, hi] = RESTART_SPREAD_S;
+      delay = (lo + Math.random() * (hi - lo)) * 1000;
+      this.attempt = 1; // should that fail too, the backoff goes on from its second step
+    } else {
+      const base = BACKOFF_S[Math.min(this.attempt, BACKOFF_S.length - 1)];
+      this.attempt += 1;
+      delay = base * (0.75 + Math.random() * 0.5) * 1000;
+    }
     this.status("waiting", this.everConnected ? TEXT.lost : TEXT.connecting);
     this.timer = setTimeout(() => this.connect(), delay);
   }

@@ -1,6 +1,6 @@
 // The websocket shell with a fake WebSocket: Hello first with the newest version (3), a
 // step down on each 4426 (to 2, then 1), backoff retries on a drop, and no retry after a
-// fatal close.
+// fatal close; a 1012 (draining node) retries at once.
 import assert from "node:assert/strict";
 import { test } from "node:test";
 
@@ -33,7 +33,7 @@ class FakeSocket {
 }
 globalThis.WebSocket = FakeSocket;
 FakeSocket.OPEN = 1;
-const { Connection } = await import("../app/connection.js");
+const { Connection, RESTART_SPREAD_S } = await import("../app/connection.js");
 
 const tick = () => new Promise((ok) => setTimeout(ok, 0));
 
@@ -145,5 +145,39 @@ test("only the first full roster opens a connection; a roster_update never does"
   assert.deepStrictEqual(controls.map((m) => m.type), ["roster_update", "roster", "roster_update"]);
   assert.deepStrictEqual(controls[2].left, [1]);
   assert.deepStrictEqual(controls[2].members, [{ slot: 5, avatar_id: "zoe", assets: {} }]);
+  conn.stop();
+});
+
+test("a 1012 (a draining node) reconnects at once, not after the backoff, and is not fatal", async () => {
+  FakeSocket.all = [];
+  const { conn, statuses } = make();
+  conn.start();
+  await tick();
+  FakeSocket.all[0].onmessage({ data: JSON.stringify({
+    type: "roster", version: 4, room: "r", driven: [], expression_library: "e", members: [],
+  }) });
+  assert.equal(statuses.at(-1).state, "open");
+  conn.attempt = 4; // as after several failed tries: the backoff would now wait 8 s
+  const delays = [];
+  const realSetTimeout = globalThis.setTimeout;
+  globalThis.setTimeout = (fn, ms) => {
+    delays.push(ms);
+    return realSetTimeout(fn, 0);
+  };
+  try {
+    FakeSocket.all[0].drop(1012, "server draining for a restart; reconnect");
+  } finally {
+    globalThis.setTimeout = realSetTimeout;
+  }
+  assert.deepStrictEqual(statuses.at(-1), { state: "waiting", text: TEXT.lost, fatal: false });
+  assert.equal(delays.length, 1);
+  assert.ok(delays[0] >= RESTART_SPREAD_S[0] * 1000 && delays[0] <= RESTART_SPREAD_S[1] * 1000, `${delays[0]} ms`);
+  await tick();
+  await tick();
+  assert.equal(FakeSocket.all.length, 2, "it connected again");
+  assert.equal(JSON.parse(FakeSocket.all[1].sent[0]).type, "hello");
+  // and a plain drop still backs off from where it was (0.5 s doubling)
+  FakeSocket.all[1].drop(1006);
+  assert.ok(conn.attempt === 2);
   conn.stop();
 });

@@ -4,7 +4,7 @@ OpenAPI publishes; the table models live in ``store.tables`` and never leave the
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -23,6 +23,14 @@ class ErrorResponse(BaseModel):
 
 class Health(BaseModel):
     ok: bool
+
+
+class Ready(BaseModel):
+    """/readyz: whether this node takes new clients (a load balancer's health check)."""
+
+    ready: bool
+    state: Literal["starting", "serving", "draining", "unavailable"]
+    reason: str = Field(description="what the node is doing, e.g. why it is not ready")
 
 
 class Avatar(BaseModel):

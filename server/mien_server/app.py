@@ -28,6 +28,7 @@ from mien_face.errors import FaceError
 from mien_protocol.data import face_dir
 from mien_server import auth
 from mien_server.deps import Services
+from mien_server.drain import Readiness
 from mien_server.errors import STATUS_CODES, BodyTooLarge, MienError
 from mien_server.forwarded import ForwardedHeaders, TrustedProxies
 from mien_server.realtime import Realtime
@@ -206,14 +207,19 @@ def create_app(settings: Settings) -> FastAPI:
     store = Store(settings.db_url())
     rt = Realtime(settings, store)
 
+    readiness = Readiness()
+
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         await store.open()
         try:
             await rt.start()
             try:
+                readiness.set("serving", "serving")
                 yield
             finally:
+                if readiness.state != "draining":
+                    readiness.set("draining", "shutting down")
                 await rt.stop()
         finally:
             await store.close()
@@ -229,6 +235,7 @@ def create_app(settings: Settings) -> FastAPI:
         settings=settings, store=store, work_slots=asyncio.Semaphore(WORK_SLOTS)
     )
     app.state.realtime = rt
+    app.state.readiness = readiness
     _install_error_handlers(app)
     for r in (
         health.router,

@@ -1,22 +1,28 @@
 """mien_server's subcommands for the ``mien`` CLI: ``mien serve [--host] [--port] [--data]``
 (uvicorn; REST, websockets and the web client). ``uvicorn_config`` is the one place the
-server's uvicorn options are chosen, so tests run exactly what ``mien serve`` runs."""
+server's uvicorn options are chosen, so tests run exactly what ``mien serve`` runs.
+``MienServer`` is uvicorn's server with the SIGTERM drain (drain.py): the first SIGTERM
+drains and then exits 0 within ``drain_s``; a second signal (or SIGINT) stops at once."""
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import errno
 import gc
 import logging
+import signal
 import socket
 import sys
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import uvicorn
 
 from mien_server import redact
 from mien_server.app import create_app
+from mien_server.drain import drain
 from mien_server.settings import Settings
 from mien_server.ws import uvicorn_options
 
@@ -36,6 +42,52 @@ def uvicorn_config(settings: Settings, *, log_level: str = "info", **extra: Any)
         log_level=log_level,
         **extra,
     )
+
+
+class MienServer(uvicorn.Server):
+    """uvicorn's server, but the first SIGTERM drains (``drain.drain``) before the
+    shutdown, and the process then exits 0 (uvicorn would re-raise the signal after its
+    shutdown, so the exit status read "killed by SIGTERM" even after a clean stop). A
+    second SIGTERM, or SIGINT, is uvicorn's own handling: stop now."""
+
+    def __init__(self, config: uvicorn.Config) -> None:
+        super().__init__(config)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._drain: asyncio.Task[int] | None = None
+        self.draining = False
+
+    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+        self._loop = asyncio.get_running_loop()
+        await super().startup(sockets)
+
+    def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+        if sig == signal.SIGTERM and not self.draining and not self.should_exit:
+            loop = self._loop
+            if loop is not None and loop.is_running():
+                self.draining = True
+                loop.call_soon_threadsafe(self._start_drain)
+                return
+        super().handle_exit(sig, frame)
+
+    def _start_drain(self) -> None:
+        self._drain = asyncio.get_running_loop().create_task(self._drain_then_exit())
+
+    async def _drain_then_exit(self) -> int:
+        app: Any = self.config.app  # create_app's FastAPI (uvicorn_config)
+        settings: Settings = app.state.services.settings
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + settings.drain_s
+        closed = 0
+        try:
+            closed = await drain(app.state.realtime, settings, app.state.readiness)
+        except Exception:
+            logging.getLogger("mien.server").exception("the drain failed; stopping now")
+        finally:
+            # uvicorn's shutdown (listeners, leftover HTTP connections, lifespan) gets the
+            # rest of the grace (whole seconds, at least one)
+            self.config.timeout_graceful_shutdown = max(1, int(deadline - loop.time()))
+            self.should_exit = True
+        return closed
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -95,7 +147,7 @@ def serve(args: argparse.Namespace) -> int:
     tune_gc()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s:     %(name)s: %(message)s")
     logging.getLogger("alembic.runtime.plugins").setLevel(logging.WARNING)
-    uvicorn.Server(uvicorn_config(settings)).run()
+    MienServer(uvicorn_config(settings)).run()
     return 0
 
 

@@ -463,6 +463,8 @@ class Realtime:
         self._epoch = int(time.time() * 10)
         self._watchdog: asyncio.Task[None] | None = None
         self._closing = False
+        # set by drain.drain (SIGTERM): why new joins are refused; None while serving
+        self.draining: str | None = None
         self.router = APIRouter()
         self.router.routes.append(WebSocketRoute("/ws", WsEndpoint(self)))
 
@@ -534,6 +536,8 @@ class Realtime:
         counted (``release`` undoes it); raises Refusal otherwise."""
         if self._closing:
             raise Refusal(CloseCode.SERVICE_RESTART)
+        if self.draining is not None:  # a load balancer may retry a 503 on another node
+            raise Refusal(CloseCode.SERVICE_RESTART, self.draining, deny_status=503)
         if not self.origin_allowed(headers):
             raise Refusal(CloseCode.POLICY_VIOLATION, "origin not allowed", deny_status=403)
         if self.penalties.active(token, time.monotonic()):
@@ -575,8 +579,8 @@ class Realtime:
                 raise Refusal(
                     CloseCode.BAD_TOKEN, f"join token does not cover avatar {claim.avatar_id}"
                 )
-        if self._closing:
-            raise Refusal(CloseCode.SERVICE_RESTART)
+        if self._closing or self.draining is not None:
+            raise Refusal(CloseCode.SERVICE_RESTART, self.draining)
         rr = self.rooms.get(ticket.room.id)
         if rr is None:
             self._epoch += 1

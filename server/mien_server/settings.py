@@ -62,6 +62,12 @@ class Settings(BaseSettings):
     handshake_timeout_s: float = 10.0
     send_timeout_s: float = 10.0  # a member whose socket takes longer is dropped
     join_token_ttl_s: int = 24 * 3600
+    # SIGTERM drains (docs/DEPLOY.md): /readyz answers 503, new joins are refused, live
+    # websockets close with 1012 and the process exits 0, all within drain_s seconds
+    drain_s: float = Field(default=10.0, gt=0)
+    # how long /readyz reports draining before the live websockets are closed (a load
+    # balancer that does not retry a 503 join elsewhere needs its check interval x fall)
+    drain_delay_s: float = Field(default=0.0, ge=0)
 
     @field_validator("trusted_proxies")
     @classmethod

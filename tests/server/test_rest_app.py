@@ -19,6 +19,11 @@ from mien_server.app import CLIENT_DIR
 
 def test_healthz_and_metrics(client: httpx.Client) -> None:
     assert client.get("/healthz").json() == {"ok": True}
+    ready = client.get("/readyz")
+    assert (ready.status_code, ready.json()) == (
+        200,
+        {"ready": True, "state": "serving", "reason": "serving"},
+    )
     r = client.get("/metrics")
     assert r.status_code == 200
     assert r.headers["content-type"].startswith("text/plain; version=0.0.4")
@@ -38,7 +43,9 @@ def test_openapi_declares_every_error(client: httpx.Client) -> None:
             assert errors, f"{method} {path} declares no error response"
         for code in errors:
             schema = op["responses"][code]["content"]["application/json"]["schema"]
-            assert schema == {"$ref": "#/components/schemas/ErrorResponse"}, (path, code)
+            # /readyz's 503 is a readiness report (the 200's body), not an error
+            want = "Ready" if (path, code) == ("/readyz", "503") else "ErrorResponse"
+            assert schema == {"$ref": f"#/components/schemas/{want}"}, (path, code)
         if "requestBody" in op:
             assert {"400", "413", "422"} <= codes, (method, path)
     schemes = doc["components"]["securitySchemes"]
