@@ -1,18 +1,19 @@
-"""Peer 1: the relay a user would write from the FastAPI websockets docs: a
-``ConnectionManager`` whose ``broadcast`` loops over every connection, one JSON message
-per state update in and out, library defaults (uvicorn's default websocket stack; the
-bots offer no permessage-deflate, so frames go uncompressed). One room: everyone
-connected. Usage: ``python bench/peers/naive_relay.py [--port 0]``; prints ``PORT n``."""
+"""Peer 1: the relay a user would write from the FastAPI websockets docs: a ``ConnectionManager``
+whose ``broadcast`` sends one prepared string to every connection (the docs' pattern: the message is
+received as text and sent on as it is, so it is serialised once, not once per receiver), one JSON
+text message per state update in and out, library defaults (uvicorn's default websocket stack; the
+bots offer no permessage-deflate, so frames go uncompressed), TCP_NODELAY on (as uvicorn sets it for
+mien; ``listen.py``). One room: everyone connected. Usage: ``python bench/peers/naive_relay.py
+[--port 0]``; prints ``PORT n``."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import socket
-from typing import Any
 
 import uvicorn
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
+from listen import listen_socket
 
 
 class ConnectionManager:
@@ -26,9 +27,9 @@ class ConnectionManager:
     def disconnect(self, websocket: WebSocket) -> None:
         self.active_connections.remove(websocket)
 
-    async def broadcast(self, message: Any) -> None:
+    async def broadcast(self, message: str) -> None:
         for connection in self.active_connections:
-            await connection.send_json(message)
+            await connection.send_text(message)
 
 
 def make_app() -> FastAPI:
@@ -40,7 +41,7 @@ def make_app() -> FastAPI:
         await manager.connect(websocket)
         try:
             while True:
-                data = await websocket.receive_json()
+                data = await websocket.receive_text()
                 await manager.broadcast(data)
         except WebSocketDisconnect:
             manager.disconnect(websocket)
@@ -54,8 +55,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--port", type=int, default=0)
     args = ap.parse_args()
-    sock = socket.socket()
-    sock.bind(("127.0.0.1", args.port))
+    sock = listen_socket(args.port)
     print("PORT", sock.getsockname()[1], flush=True)
     config = uvicorn.Config(make_app(), log_level="warning")
     asyncio.run(uvicorn.Server(config).serve(sockets=[sock]))

@@ -1,7 +1,7 @@
-"""Peer 2: a plain ``websockets`` server that relays every binary message (the bots send
-13 bytes: slot, mask and the whole state) to every connection with
-``websockets.broadcast()``, permessage-deflate off. One room: everyone connected.
-Usage: ``python bench/peers/ws_broadcast.py [--port 0]``; prints ``PORT n``."""
+"""Peer 2: a plain ``websockets`` server that relays every binary message (the bots send 13 bytes:
+slot, mask and the whole state) to every connection with ``websockets.broadcast()``,
+permessage-deflate off, TCP_NODELAY on (``listen.py``). One room: everyone connected. Usage:
+``python bench/peers/ws_broadcast.py [--port 0]``; prints ``PORT n``."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import asyncio
 import socket
 
 import websockets
+from listen import listen_socket
 from websockets.asyncio.server import ServerConnection, serve
 
 CLIENTS: set[ServerConnection] = set()
@@ -35,8 +36,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--port", type=int, default=0)
     args = ap.parse_args()
-    sock = socket.socket()
-    sock.bind(("127.0.0.1", args.port))
+    sock = listen_socket(args.port)
     print("PORT", sock.getsockname()[1], flush=True)
     asyncio.run(run(sock))
 

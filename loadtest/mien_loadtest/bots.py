@@ -3,7 +3,10 @@
 that it does not cap what is measured). Each bot drives its avatars from a script
 (``mien_client.scripts``), sends only what changed, and reads every message the server
 sends, counting updates from headers only; probe avatars carry a counter in their gaze,
-and a few receivers note when each counter arrives (for latency and staleness).
+and a few receivers note when each counter arrives (for latency and staleness). Every
+receiver counts the frames it reads in the measured window (messages that hold state)
+and the largest gap between two of them, the window's edges included, so a receiver
+that gets nothing shows the whole window as its gap.
 
 Run by the runner as ``python -m mien_loadtest.bots``: one JSON line of
 configuration on stdin, then ``READY`` on stdout once every bot has joined; ``GO <t>`` on
@@ -59,6 +62,7 @@ class Bot:
     sock: socket.socket
     room: int
     record: bool  # note probe arrivals
+    node: int = 0  # which server (of --server URL1,URL2,...) it is connected to
     held: dict[int, list[int]] = field(default_factory=dict)  # probe slot -> gaze codes
     members: set[int] = field(default_factory=set)  # slots its room has announced
     avatars: list[Avatar] = field(default_factory=list)
@@ -67,6 +71,10 @@ class Bot:
     tcp0: tcpinfo.TcpCounts | None = None
     tcp1: tcpinfo.TcpCounts | None = None
     alive: bool = True
+    updates: int = 0  # avatar updates read in the measured window
+    frames: int = 0  # messages holding state, read in the measured window
+    last_frame: float = 0.0  # when the latest of them was read (the window's start before)
+    max_gap: float = 0.0  # the largest gap between frames (s), the window's edges included
 
 
 def _script(name: str, seed: int, tick_hz: float) -> Iterator[Event]:
@@ -109,7 +117,7 @@ def _connect(
 ) -> tuple[socket.socket, list[int], bytearray]:
     """Open one bot's websocket; for mien, Hello and Roster too. Returns the socket, its
     driven slots and whatever was read past the setup messages."""
-    host, port = cfg["host"], cfg["port"]
+    host, port = cfg["host"], spec.get("port", cfg["port"])
     sock = socket.create_connection((host, port), timeout=30)
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     path = cfg["path"] + (f"?token={spec['token']}" if spec.get("token") else "")
@@ -176,6 +184,8 @@ class Worker:
         self.rnd = random.Random(cfg.get("seed", 0))
         self.sent_log: list[tuple[int, int, int, float]] = []  # room, probe, k, t
         self.recv_log: list[tuple[int, int, int, float]] = []  # room, slot, k, t
+        self.cpu0 = 0.0
+        self.cpu_s = 0.0  # this process's user + system CPU over the measured window
 
     def error(self, what: str) -> None:
         self.errors[what] = self.errors.get(what, 0) + 1
@@ -250,7 +260,7 @@ class Worker:
         rnd = self.rnd
         hz = float(self.cfg["tick_hz"])
         sock, slots, rest = got
-        bot = Bot(sock, spec["room"], bool(spec.get("record")), rx=rest)
+        bot = Bot(sock, spec["room"], bool(spec.get("record")), int(spec.get("node", 0)), rx=rest)
         probe_ids = spec.get("probes", [])
         for i, slot in enumerate(slots):
             seed = spec["seeds"][i] if i < len(spec.get("seeds", [])) else rnd.randrange(1 << 30)
@@ -324,6 +334,7 @@ class Worker:
         probe = self.target.probe
         st = self.stats
         msgs = 0
+        mien = self.cfg["target"] == "mien"
         while end - pos >= 2:
             n = buf[pos + 1] & 0x7F
             head = 2
@@ -340,9 +351,17 @@ class Worker:
             data = op == 0x2 or (op == 0x1 and self.cfg["target"] == "naive")
             if measuring:
                 st["ws_bytes"] += head + n
-                if data:
+                if data and n:
                     # only the payload's first bytes are looked at
-                    st["updates"] += counts(bytes(buf[pos + head : pos + head + min(n, 64)]))
+                    k = counts(bytes(buf[pos + head : pos + head + min(n, 64)]))
+                    st["updates"] += k
+                    bot.updates += k
+                    if k or (mien and buf[pos + head] == 0x01):  # a frame, or a Snapshot
+                        bot.frames += 1
+                        gap = now - bot.last_frame
+                        if gap > bot.max_gap:
+                            bot.max_gap = gap
+                        bot.last_frame = now
             if data and bot.record:  # always: a probe's gaze may come as deltas
                 arrivals = probe(bytes(buf[pos + head : stop]), self.probes, bot.held, bot.members)
                 if measuring:
@@ -382,13 +401,17 @@ class Worker:
                 break
             if not measuring and not measured and now >= m0:
                 measuring = True
+                self.cpu0 = time.process_time()
                 for bot in self.bots:
                     bot.tcp0 = tcpinfo.read(bot.sock) if bot.alive else None
+                    bot.last_frame = now
             elif measuring and now >= m1:
                 measuring = False
                 measured = True
+                self.cpu_s = time.process_time() - self.cpu0
                 for bot in self.bots:
                     bot.tcp1 = tcpinfo.read(bot.sock) if bot.alive else None
+                    bot.max_gap = max(bot.max_gap, now - bot.last_frame)
             touched: set[int] = set()
             while heap and heap[0][0] <= now:
                 _, bi, ai = heapq.heappop(heap)
@@ -426,8 +449,10 @@ class Worker:
                 next_progress += 1.0
                 print(f"P {self.total_messages}", flush=True)
         if measuring:  # stopped inside the window (should not happen)
+            self.cpu_s = time.process_time() - self.cpu0
             for bot in self.bots:
                 bot.tcp1 = tcpinfo.read(bot.sock) if bot.alive else None
+                bot.max_gap = max(bot.max_gap, time.time() - bot.last_frame)
 
     def result(self) -> dict[str, Any]:
         down = up = segs_in = 0
@@ -450,6 +475,12 @@ class Worker:
             "errors": self.errors,
             "sent_log": self.sent_log,
             "recv_log": self.recv_log,
+            "cpu_s": self.cpu_s,
+            "cpus": sorted(os.sched_getaffinity(0)),
+            # per receiver alive at the end: node, frames read, largest gap (s), updates
+            "receivers": [
+                [b.node, b.frames, round(b.max_gap, 6), b.updates] for b in self.bots if b.alive
+            ],
         }
 
     def close(self) -> None:

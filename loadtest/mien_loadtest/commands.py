@@ -11,7 +11,7 @@ from typing import Any
 
 from mien_loadtest import report
 from mien_loadtest.errors import LoadTestError
-from mien_loadtest.runner import LIMITS, SCRIPTS, Options, run
+from mien_loadtest.runner import LIMITS, SCRIPTS, SPREADS, Options, run
 from mien_loadtest.wire import TARGETS
 
 
@@ -28,7 +28,14 @@ def cmd_loadtest(args: argparse.Namespace) -> int:
         tick_hz=args.tick_hz,
         processes=args.processes,
         progress=not args.quiet,
+        spread=args.spread,
+        taskset=args.taskset,
+        pin=args.pin,
+        server_args=["--loop", args.loop] if args.loop else [],
     )
+    if args.loop and not args.spawn:
+        print("mien loadtest: --loop is for --spawn (start your server with it)", file=sys.stderr)
+        return 2
     try:
         doc = run(opts)
     except LoadTestError as e:
@@ -47,8 +54,43 @@ def cmd_loadtest(args: argparse.Namespace) -> int:
         f"{'n/a' if cpu is None else f'{cpu:.3f}'} us server CPU each; latency p50 "
         f"{lat['p50']:.1f} ms p99 {lat['p99']:.1f} ms; errors {sum(doc['errors'].values())}"
     )
+    print(summary(doc))
     print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0
+
+
+def _frames(f: dict[str, Any]) -> str:
+    fps, gap, ticks = f["frames_per_s"], f["max_gap_ms"], f["max_gap_ticks"]
+    return (
+        f"frames/s per receiver min {fps['min']:.1f} p50 {fps['p50']:.1f}; largest gap per "
+        f"receiver p50 {gap['p50']:.0f} p99 {gap['p99']:.0f} max {gap['max']:.0f} ms "
+        f"({ticks['p50']:.2f} / {ticks['p99']:.2f} / {ticks['max']:.2f} ticks)"
+    )
+
+
+def summary(doc: dict[str, Any]) -> str:
+    """The per-receiver frames, the CPU split and, with several servers, each node."""
+    srv = doc["server_cpu_cores"]
+    cpus = doc["cpus"]
+    where = (
+        f" (server CPUs {cpus['server']}, bots {cpus['bots']})"
+        if doc["options"].get("taskset") or doc["options"].get("pin")
+        else ""
+    )
+    lines = [
+        _frames(doc["receivers_frames"]),
+        f"CPU: server {'n/a' if srv is None else f'{srv:.2f}'} cores, bots "
+        f"{doc['bots_cpu_cores']:.2f} cores ({doc['bot_processes']} processes){where}",
+    ]
+    if len(doc["nodes"]) > 1:
+        for i, n in enumerate(doc["nodes"]):
+            c = n["server_cpu_cores"]
+            lines.append(
+                f"node {i} {n['url']}: {n['receivers']} receivers, "
+                f"{n['delivered_updates_per_s']:,.0f} updates/s, CPU "
+                f"{'n/a' if c is None else f'{c:.2f}'} cores; {_frames(n)}"
+            )
+    return "\n".join(lines)
 
 
 def register(subparsers: Any) -> None:
@@ -61,7 +103,11 @@ def register(subparsers: Any) -> None:
         f"{LIMITS['clients']} clients, {LIMITS['duration']:g} s.",
     )
     where = p.add_mutually_exclusive_group(required=True)
-    where.add_argument("--server", help="server URL on this machine, e.g. http://127.0.0.1:8000")
+    where.add_argument(
+        "--server",
+        help="server URL on this machine, e.g. http://127.0.0.1:8000; several, comma "
+        "separated, spread the load over them (--spread)",
+    )
     where.add_argument(
         "--spawn", action="store_true", help="start mien serve on a free port, temporary data"
     )
@@ -78,4 +124,28 @@ def register(subparsers: Any) -> None:
     p.add_argument("--tick-hz", type=float, default=30.0, help="script tick rate (default 30)")
     p.add_argument("--processes", type=int, default=None, help="bot processes (default: by size)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--spread",
+        choices=SPREADS,
+        default="rooms",
+        help="with several --server URLs: each room on one server, round robin (rooms, the "
+        "default), or each room's members over the servers, round robin (members: for "
+        "servers that share rooms)",
+    )
+    pin = p.add_mutually_exclusive_group()
+    pin.add_argument(
+        "--taskset",
+        metavar="SERVER_CPUS:BOT_CPUS",
+        default=None,
+        help="run the server(s) on some CPUs and the bots on others, e.g. 0:1 or 0-1:2-7",
+    )
+    pin.add_argument(
+        "--pin", action="store_true", help="the server(s) on the first CPU, the bots on the rest"
+    )
+    p.add_argument(
+        "--loop",
+        choices=("asyncio", "uvloop"),
+        default=None,
+        help="with --spawn: the server's event loop (mien serve --loop)",
+    )
     p.set_defaults(func=cmd_loadtest)

@@ -13,11 +13,28 @@ Fields (rates are per second of the measured window):
   ``ws_bytes_per_delivered_update``: websocket bytes received per entry (a peer that
   falls behind delivers less, so compare this, not only the per-second rates).
 - ``server_cpu_us_per_delivered``: server process user + system CPU over the window
-  (psutil) divided by delivered updates.
+  (psutil) divided by delivered updates; ``server_cpu_cores``: that CPU time divided by
+  the window (1.0 = one core busy all the time; summed over the nodes).
+- ``bots_cpu_cores``: the bot processes' own user + system CPU over the window (each
+  worker's ``time.process_time()``), divided by the window: what the load generator
+  used, beside the server, on the same machine.
 - ``latency_ms``: from a probe avatar's send (wall clock in its worker) to a receiver
   reading the frame holding it (same machine, same clock): p50, p99, max.
-- ``staleness``: when a probe's update arrives, how many newer updates of that probe had
-  been sent already (``updates``), and its age in ticks of 1/tick_hz (``ticks``).
+- ``arrival_age``: the same latency seen as staleness *of what arrives*: when a probe's
+  update arrives, how many newer updates of that probe had been sent already
+  (``updates``), and its age in ticks of 1/tick_hz (``ticks``). It cannot see a receiver
+  that gets nothing; ``receivers_frames`` can.
+- ``receivers_frames``: per receiver (every bot connection, not only the recorders), the
+  frames it read in the window (messages holding state: a mien RoomFrame with entries or
+  a Snapshot; a peer's message) and the largest gap between two frames, the window's
+  start and end counting as frames, so a receiver that gets nothing has the whole window
+  as its gap. ``frames_per_s``: min, p1, p50 and max over receivers; ``max_gap_ms`` and
+  ``max_gap_ticks``: p50, p99 and max over receivers of each one's largest gap. Times are
+  when the bot read the socket, so a bot process that falls behind shows as gaps too
+  (compare ``bots_cpu_cores`` with the bots' cores).
+- ``nodes``: with several servers (``--server URL1,URL2``), per node: its receivers,
+  delivered updates/s, server CPU and the receivers' frames.
+- ``cpus``: the CPUs the server(s) and the bots ran on (``--pin``/``--taskset``).
 """
 
 from __future__ import annotations
@@ -37,8 +54,13 @@ FIELDS = (
     "uplink_tcp_bytes_per_avatar",
     "delivered_updates_per_s",
     "server_cpu_us_per_delivered",
+    "server_cpu_cores",
+    "bots_cpu_cores",
     "latency_ms",
-    "staleness",
+    "arrival_age",
+    "receivers_frames",
+    "nodes",
+    "cpus",
     "server_rss_mib",
     "errors",
 )
@@ -81,6 +103,33 @@ def latencies(
     return np.array(lat), np.array(newer)
 
 
+def frames_summary(
+    rows: Sequence[Sequence[float]], window: float, tick_hz: float
+) -> dict[str, Any]:
+    """Per-receiver frame rates and largest gaps, from ``[node, frames, max_gap_s, ...]``."""
+    fps = np.array([r[1] / window for r in rows], dtype=np.float64)
+    gap = np.array([r[2] for r in rows], dtype=np.float64)
+    return {
+        "receivers": int(fps.size),
+        "frames_per_s": {
+            "min": float(fps.min()) if fps.size else float("nan"),
+            "p1": _pct(fps, 1),
+            "p50": _pct(fps, 50),
+            "max": float(fps.max()) if fps.size else float("nan"),
+        },
+        "max_gap_ms": {
+            "p50": _pct(gap, 50) * 1e3,
+            "p99": _pct(gap, 99) * 1e3,
+            "max": float(gap.max()) * 1e3 if gap.size else float("nan"),
+        },
+        "max_gap_ticks": {
+            "p50": _pct(gap, 50) * tick_hz,
+            "p99": _pct(gap, 99) * tick_hz,
+            "max": float(gap.max()) * tick_hz if gap.size else float("nan"),
+        },
+    }
+
+
 def reduce(
     *,
     opts: dict[str, Any],
@@ -109,6 +158,25 @@ def reduce(
     lat, newer = latencies(results, tick_hz)
     delivered = tot["updates"] / T
     cpu = server.get("cpu_s")
+    bots_cpu = sum(r["cpu_s"] for r in results)
+    rows = [row for r in results for row in r["receivers"]]
+    nodes_cpu: list[dict[str, Any]] = server.get("nodes", [])
+    nodes: list[dict[str, Any]] = []
+    for i, node in enumerate(nodes_cpu):
+        mine = [row for row in rows if row[0] == i]
+        ncpu = node.get("cpu_s")
+        nupd = sum(row[3] for row in mine)
+        nodes.append(
+            {
+                "url": node.get("url"),
+                "pid": node.get("pid"),
+                "receivers": len(mine),
+                "delivered_updates_per_s": nupd / T,
+                "server_cpu_cores": ncpu / node["cpu_window_s"] if ncpu else None,
+                "server_cpu_us_per_delivered": ncpu * 1e6 / max(1, nupd) if ncpu else None,
+                **frames_summary(mine, T, tick_hz),
+            }
+        )
     doc: dict[str, Any] = {
         "format": "mien loadtest result v1 (fields: mien_loadtest/report.py)",
         "options": opts,
@@ -131,17 +199,26 @@ def reduce(
         "client_skipped_updates": tot["client_skipped"],
         "server_cpu_us_per_delivered": cpu * 1e6 / max(1, tot["updates"]) if cpu else None,
         "server_cpu_percent": 100 * cpu / server["cpu_window_s"] if cpu else None,
+        "server_cpu_cores": cpu / server["cpu_window_s"] if cpu else None,
+        "bots_cpu_cores": bots_cpu / T,
+        "bot_processes": len(results),
         "latency_ms": {
             "samples": int(lat.size),
             "p50": _pct(lat, 50) * 1e3,
             "p99": _pct(lat, 99) * 1e3,
             "max": float(lat.max()) * 1e3 if lat.size else float("nan"),
         },
-        "staleness": {
+        "arrival_age": {
             "updates_p99": _pct(newer, 99),
             "updates_max": int(newer.max()) if newer.size else None,
             "ticks_p99": _pct(lat, 99) * tick_hz,
             "ticks_max": float(lat.max()) * tick_hz if lat.size else None,
+        },
+        "receivers_frames": frames_summary(rows, T, tick_hz),
+        "nodes": nodes,
+        "cpus": {
+            "server": server.get("cpus"),
+            "bots": sorted({c for r in results for c in r.get("cpus", [])}),
         },
         "server_rss_mib": {
             k: round(server[f"rss_{k}"] / 2**20, 1)

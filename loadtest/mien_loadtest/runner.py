@@ -1,8 +1,11 @@
-"""The load test itself: start (or find) the server, make rooms, avatars and tokens, spread
-the bots over worker processes, start them together, watch the server's CPU and memory
-over the measured window, and reduce what every worker saw into one result (see
-``report`` for the fields). Bounded: counts are capped (``LIMITS``), the run lasts its
-duration plus setup, and every child process is killed on the way out."""
+"""The load test itself: start (or find) the server(s), make rooms, avatars and tokens, spread the
+bots over worker processes, start them together, watch the servers' CPU and memory over the measured
+window, and reduce what every worker saw into one result (see ``report`` for the fields). Several
+servers (``--server URL1,URL2``): rooms (``--spread rooms``, each room on one node, round robin) or
+each room's members (``--spread members``, round robin: for nodes that share rooms) go to the nodes
+in turn. ``--taskset S:B`` (or ``--pin``) runs the server(s) on CPUs S and the bots on CPUs B.
+Bounded: counts are capped (``LIMITS``), the run lasts its duration plus setup, and every child
+process is killed on the way out."""
 
 from __future__ import annotations
 
@@ -53,7 +56,60 @@ class Options:
     warmup: float | None = None
     seed: int = 1
     server_env: dict[str, str] = field(default_factory=dict)  # extra MIEN_* for --spawn
+    server_args: list[str] = field(default_factory=list)  # extra ``mien serve`` options
     progress: bool = True
+    spread: str = "rooms"  # several servers: "rooms" or "members" round robin
+    taskset: str | None = None  # "SERVER_CPUS:BOT_CPUS", e.g. "0:1" or "0-1:2-7"
+    pin: bool = False  # the same as taskset "<first CPU>:<the others>"
+
+
+SPREADS = ("rooms", "members")
+
+
+def cpu_list(text: str) -> list[int]:
+    """``0,2-3`` -> [0, 2, 3] (taskset's list form)."""
+    out: set[int] = set()
+    for part in text.split(","):
+        lo, _, hi = part.strip().partition("-")
+        if not lo.isdigit() or (hi and not hi.isdigit()):
+            raise LoadTestError(f"--taskset: {text!r} is not a CPU list such as 0 or 0,2-3")
+        out.update(range(int(lo), int(hi or lo) + 1))
+    return sorted(out)
+
+
+def cpu_sets(opts: Options) -> tuple[list[int], list[int]] | None:
+    """(server CPUs, bot CPUs) from --taskset or --pin, checked against the CPUs this
+    process may use; None when neither is given."""
+    mine = sorted(os.sched_getaffinity(0))
+    if opts.pin and opts.taskset is None:
+        if len(mine) < 2:
+            raise LoadTestError("--pin needs at least 2 CPUs (this process may use 1)")
+        return mine[:1], mine[1:]
+    if opts.taskset is None:
+        return None
+    srv, sep, bots = opts.taskset.partition(":")
+    if not sep:
+        raise LoadTestError(f"--taskset {opts.taskset!r}: give SERVER_CPUS:BOT_CPUS, e.g. 0:1")
+    s, b = cpu_list(srv), cpu_list(bots)
+    bad = [c for c in s + b if c not in mine]
+    if bad:
+        raise LoadTestError(f"--taskset: CPU {bad[0]} is not one this process may use {mine}")
+    return s, b
+
+
+def servers(opts: Options) -> list[str]:
+    return [u.strip() for u in (opts.server or "").split(",") if u.strip()]
+
+
+def pin_process(pid: int, cpus: list[int]) -> None:
+    """Every thread of ``pid`` onto ``cpus`` (sched_setaffinity is per thread on Linux)."""
+    try:
+        tids = [t.id for t in psutil.Process(pid).threads()]
+    except psutil.Error:
+        tids = [pid]
+    for tid in tids:
+        with contextlib.suppress(ProcessLookupError):
+            os.sched_setaffinity(tid, cpus)
 
 
 def check(opts: Options) -> None:
@@ -75,15 +131,28 @@ def check(opts: Options) -> None:
     ):
         if not low <= value <= LIMITS[name]:
             raise LoadTestError(f"--{name}: {value} is outside {low}..{LIMITS[name]:g}")
-    if opts.server is not None:
-        u = urlsplit(opts.server)
+    if opts.spread not in SPREADS:
+        raise LoadTestError(f"--spread must be one of {', '.join(SPREADS)}")
+    urls = servers(opts)
+    if opts.server is not None and not urls:
+        raise LoadTestError("--server: give at least one URL")
+    for url in urls:
+        u = urlsplit(url)
         if u.scheme not in ("http", "https", "ws", "wss") or not u.hostname:
-            raise LoadTestError(f"--server {opts.server!r} is not an http:// or ws:// URL")
+            raise LoadTestError(f"--server {url!r} is not an http:// or ws:// URL")
         if u.hostname not in LOOPBACK:
             raise LoadTestError(
                 f"mien loadtest only loads servers on this machine (127.0.0.1); "
                 f"refusing {u.hostname!r}"
             )
+    if len(set(urls)) < len(urls):
+        raise LoadTestError("--server: a URL is given twice")
+    if len(urls) > 1 and opts.spread == "rooms" and opts.rooms < len(urls):
+        raise LoadTestError(
+            f"--spread rooms puts each room on one of the {len(urls)} servers: give "
+            f"--rooms {len(urls)} or more, or --spread members for servers that share rooms"
+        )
+    cpu_sets(opts)
 
 
 def _free_port() -> int:
@@ -95,7 +164,11 @@ def _free_port() -> int:
 
 @contextlib.contextmanager
 def spawn_server(
-    env_extra: dict[str, str], data_dir: Path, secret: str
+    env_extra: dict[str, str],
+    data_dir: Path,
+    secret: str,
+    args: list[str] | None = None,
+    cpus: list[int] | None = None,
 ) -> Iterator[tuple[int, int]]:
     """``mien serve`` on a free port with a temporary data dir; yields (port, pid)."""
     port = _free_port()
@@ -116,9 +189,12 @@ def spawn_server(
         str(port),
         "--data",
         str(data_dir),
+        *(args or []),
     ]
     log = open(data_dir / "server.log", "w")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    if cpus is not None:  # before it starts any thread: they inherit it
+        os.sched_setaffinity(proc.pid, cpus)
     try:
         deadline = time.monotonic() + 30
         while True:
@@ -193,7 +269,7 @@ class WorkerProc:
         stdin.flush()
 
 
-def _start_worker(cfg: dict[str, Any]) -> WorkerProc:
+def _start_worker(cfg: dict[str, Any], cpus: list[int] | None = None) -> WorkerProc:
     proc = subprocess.Popen(
         [sys.executable, "-m", "mien_loadtest.bots"],
         stdin=subprocess.PIPE,
@@ -201,18 +277,26 @@ def _start_worker(cfg: dict[str, Any]) -> WorkerProc:
         text=True,
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )
+    if cpus is not None:  # before it reads its configuration and starts threads
+        os.sched_setaffinity(proc.pid, cpus)
     w = WorkerProc(proc)
     w.start_reader()
     w.send(json.dumps(cfg))
     return w
 
 
+def node_of(opts: Options, room: int, client: int, nodes: int) -> int:
+    """Which of ``nodes`` servers a room's client connects to (round robin)."""
+    return (room if opts.spread == "rooms" else client) % nodes
+
+
 def plan(
-    opts: Options, rooms: list[setup.Room] | None, processes: int
+    opts: Options, rooms: list[setup.Room] | None, processes: int, ports: list[int] | None = None
 ) -> list[list[dict[str, Any]]]:
     """Bot specs per worker. Worker 0 holds every room's probe bots and recording bots
     (the receivers that note probe arrivals) and joins first, so the probes' avatars get a
-    room's lowest slots (0..probes-1)."""
+    room's lowest slots (0..probes-1). With several servers (``ports``) each spec names
+    its node and port."""
     clients = opts.clients if opts.clients is not None else opts.avatars
     per: list[list[dict[str, Any]]] = [[] for _ in range(processes)]
     parts = setup.split(opts.avatars, clients)
@@ -225,6 +309,9 @@ def plan(
                 "seeds": [opts.seed * 100003 + r * 4099 + i for i in avatars],
                 "probes": [i if i < opts.probes else -1 for i in avatars],
             }
+            if ports is not None and len(ports) > 1:
+                spec["node"] = node_of(opts, r, c, len(ports))
+                spec["port"] = ports[spec["node"]]
             if rooms is not None:
                 spec["token"] = rooms[r].tokens[c]
             else:
@@ -283,8 +370,11 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
     total_clients = clients * opts.rooms
     processes = opts.processes or max(2, min(8, math.ceil(total_clients / 150)))
     processes = min(processes, total_clients)
+    pinned = cpu_sets(opts)
+    srv_cpus, bot_cpus = pinned if pinned is not None else (None, None)
     started = time.time()
     with contextlib.ExitStack() as stack:
+        urls: list[str] = []
         if opts.spawn:
             secret = secrets.token_urlsafe(32)
             rooms: list[setup.Room] | None = asyncio.run(
@@ -297,29 +387,48 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
                 "MIEN_RATE_BURST": str(120 * per_conn),
                 **opts.server_env,
             }
-            port, pid = stack.enter_context(spawn_server(env, tmp, secret))
+            port, pid = stack.enter_context(
+                spawn_server(env, tmp, secret, opts.server_args, srv_cpus)
+            )
             host, path = "127.0.0.1", "/ws"
-            pid_or_none: int | None = pid
+            ports = [port]
+            pids: list[int | None] = [pid]
+            urls = [f"http://127.0.0.1:{port}"]
         else:
-            assert opts.server is not None
-            u = urlsplit(opts.server)
-            host = u.hostname or "127.0.0.1"
-            port = u.port or 80
+            urls = servers(opts)
+            parts = [urlsplit(u) for u in urls]
+            host = parts[0].hostname or "127.0.0.1"
+            ports = [u.port or 80 for u in parts]
             if opts.target == "mien":
-                base = f"http://{host}:{port}"
-                rooms = asyncio.run(setup.via_rest(base, opts.rooms, opts.avatars, clients))
+                # --spread members: nodes that share rooms, all set up through the first;
+                # --spread rooms: room r on node r mod k, set up through that node
+                bases = [f"http://{host}:{p}" for p in ports]
+                rooms = asyncio.run(
+                    setup.via_rest(
+                        bases[:1] if opts.spread == "members" else bases,
+                        opts.rooms,
+                        opts.avatars,
+                        clients,
+                    )
+                )
                 path = "/ws"
             else:
                 rooms = None
-                path = u.path or "/ws"
-            pid_or_none = server_pid(port)
+                path = parts[0].path or "/ws"
+            pids = [server_pid(p) for p in ports]
+            if srv_cpus is not None:
+                for p in pids:
+                    if p is not None:
+                        before = sorted(os.sched_getaffinity(p))
+                        pin_process(p, srv_cpus)
+                        stack.callback(pin_process, p, before)
         setup_s = time.time() - started
-        specs = plan(opts, rooms, processes)
+        specs = plan(opts, rooms, processes, ports)
         warmup = opts.warmup if opts.warmup is not None else min(3.0, max(1.0, opts.duration / 5))
         base_cfg = {
             "target": opts.target,
             "host": host,
-            "port": port,
+            "port": ports[0],
             "path": path,
             "script": opts.script,
             "tick_hz": opts.tick_hz,
@@ -341,7 +450,7 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
         for i, bots in enumerate(specs):
             if not bots:
                 continue
-            w = _start_worker({**base_cfg, "bots": bots, "seed": opts.seed + i})
+            w = _start_worker({**base_cfg, "bots": bots, "seed": opts.seed + i}, bot_cpus)
             workers.append(w)
             # the probes first: they get the lowest slots
             if i == 0 and not w.ready.wait(limit):
@@ -355,11 +464,16 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
         if opts.target == "mien" and opts.recorders > 0:
             _wait_announced(workers, opts, limit)
         joined_s = time.time() - started - setup_s
-        server = psutil.Process(pid_or_none) if pid_or_none else None
+        procs: list[psutil.Process | None] = []
+        for p in pids:
+            try:
+                procs.append(psutil.Process(p) if p else None)
+            except psutil.Error:
+                procs.append(None)
         go = time.time() + 0.3
         for w in workers:
             w.send(f"GO {go}")
-        samples = _watch(server, workers, go, warmup, opts.duration - 0.3, opts)
+        samples = _watch(procs, urls, workers, go, warmup, opts.duration - 0.3, opts)
         for w in workers:
             w.done.wait(30)
         results = [w.result for w in workers]
@@ -383,28 +497,36 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
 
 
 def _watch(
-    server: psutil.Process | None,
+    servers: list[psutil.Process | None],
+    urls: list[str],
     workers: list[WorkerProc],
     go: float,
     m0: float,
     m1: float,
     opts: Options,
 ) -> dict[str, Any]:
-    """Sample the server over the run: CPU over the measured window, RSS throughout;
-    draw the progress bar meanwhile."""
-    out: dict[str, Any] = {"pid": server.pid if server else None}
-    cpu0 = cpu1 = None
+    """Sample the server(s) over the run: CPU over the measured window, RSS throughout
+    (summed over the nodes); draw the progress bar meanwhile."""
+    live = [s for s in servers if s is not None]
+    out: dict[str, Any] = {"pid": live[0].pid if live else None}
+    cpu0: list[tuple[float, float] | None] = [None] * len(servers)
+    cpu1: list[tuple[float, float] | None] = [None] * len(servers)
     rss: list[int] = []
     t_m0, t_m1, end = go + m0, go + m1, go + opts.duration
     while True:
         now = time.time()
-        if server is not None:
+        total = 0
+        for i, server in enumerate(servers):
+            if server is None:
+                continue
             with contextlib.suppress(psutil.Error):
-                rss.append(server.memory_info().rss)
-                if cpu0 is None and now >= t_m0:
-                    cpu0 = (now, sum(server.cpu_times()[:2]))
-                if cpu1 is None and now >= t_m1:
-                    cpu1 = (now, sum(server.cpu_times()[:2]))
+                total += server.memory_info().rss
+                if cpu0[i] is None and now >= t_m0:
+                    cpu0[i] = (now, sum(server.cpu_times()[:2]))
+                if cpu1[i] is None and now >= t_m1:
+                    cpu1[i] = (now, sum(server.cpu_times()[:2]))
+        if live:
+            rss.append(total)
         if opts.progress:
             _bar(now - go, opts.duration, sum(w.progress for w in workers))
         if now >= end or all(w.done.is_set() for w in workers):
@@ -412,9 +534,24 @@ def _watch(
         time.sleep(min(0.25, max(0.01, min(t for t in (t_m0, t_m1, end) if t > now) - now)))
     if opts.progress:
         sys.stderr.write("\n")
-    if cpu0 and cpu1:
-        out["cpu_s"] = cpu1[1] - cpu0[1]
-        out["cpu_window_s"] = cpu1[0] - cpu0[0]
+    nodes: list[dict[str, Any]] = []
+    for i, server in enumerate(servers):
+        a, b = cpu0[i], cpu1[i]
+        node: dict[str, Any] = {"url": urls[i] if i < len(urls) else None}
+        node["pid"] = server.pid if server else None
+        if a and b:
+            node["cpu_s"] = b[1] - a[1]
+            node["cpu_window_s"] = b[0] - a[0]
+        if server is not None:
+            with contextlib.suppress(psutil.Error, OSError):
+                node["cpus"] = sorted(os.sched_getaffinity(server.pid))
+        nodes.append(node)
+    timed = [n for n in nodes if "cpu_s" in n]
+    if timed:
+        out["cpu_s"] = sum(n["cpu_s"] for n in timed)
+        out["cpu_window_s"] = timed[0]["cpu_window_s"]
+    out["nodes"] = nodes
+    out["cpus"] = sorted({c for n in nodes for c in n.get("cpus", [])}) or None
     if rss:
         out["rss_start"] = rss[0]
         out["rss_peak"] = max(rss)

@@ -2,11 +2,12 @@
 server about to be started is seeded directly (one fitted synthetic face, stored under as
 many avatar ids as needed: a REST upload costs ~150 ms an avatar, this ~5 ms) and join
 tokens are signed with the secret the server is given; with ``--server`` everything goes
-through the REST API (room key, bundle uploads, join tokens)."""
+through the REST API (room key, bundle uploads, join tokens), each room on its node."""
 
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,31 +70,37 @@ async def seed_store(
     return out
 
 
-async def via_rest(base_url: str, rooms: int, avatars: int, clients: int) -> list[Room]:
-    """Make rooms, avatars (bundle uploads of one synthetic face) and join tokens over
-    REST on a running server."""
+async def via_rest(
+    base_url: str | Sequence[str], rooms: int, avatars: int, clients: int
+) -> list[Room]:
+    """Make rooms, avatars (bundle uploads of one synthetic face, fitted once) and join
+    tokens over REST on a running server; given several servers, room r is made on
+    server r mod their number."""
     from mien_face.fit import fit_photo
 
+    bases = [base_url] if isinstance(base_url, str) else list(base_url)
     png, pupils, closed = synthetic_photo(0)
     bundle = fit_photo(png, pupils, eyes_closed=closed, name="load")
     files = bundle.files()
     out: list[Room] = []
-    async with Api(base_url) as api:
-        gate = asyncio.Semaphore(8)
-
-        async def one(name: str) -> Credentials:
-            async with gate:
-                return await api.create_avatar_from_files(files, name=name)
-
-        for r in range(rooms):
-            room = await api.create_room(f"load{r}", max_members=None)
-            creds = await asyncio.gather(*(one(f"r{r}a{i}") for i in range(avatars)))
-            tokens = []
-            for part in split(avatars, clients):
-                tokens.append(
-                    await api.join_token(
-                        room["id"], key=room["room_key"], avatars=[creds[i] for i in part]
-                    )
-                )
-            out.append(Room(room["id"], tuple(c.avatar_id for c in creds), tuple(tokens)))
+    for r in range(rooms):
+        async with Api(bases[r % len(bases)]) as api:
+            out.append(await _rest_room(api, files, r, avatars, clients))
     return out
+
+
+async def _rest_room(api: Api, files: dict[str, bytes], r: int, avatars: int, clients: int) -> Room:
+    gate = asyncio.Semaphore(8)
+
+    async def one(name: str) -> Credentials:
+        async with gate:
+            return await api.create_avatar_from_files(files, name=name)
+
+    room = await api.create_room(f"load{r}", max_members=None)
+    creds = await asyncio.gather(*(one(f"r{r}a{i}") for i in range(avatars)))
+    tokens = []
+    for part in split(avatars, clients):
+        tokens.append(
+            await api.join_token(room["id"], key=room["room_key"], avatars=[creds[i] for i in part])
+        )
+    return Room(room["id"], tuple(c.avatar_id for c in creds), tuple(tokens))

@@ -1,14 +1,15 @@
-"""What the load-test bots put on the wire and read back, per target: mien (protocol v3
-StateUpdates and RoomFrames, delta entries included), the naive FastAPI relay (one JSON
-text message per update) and the plain ``websockets`` broadcaster (a 13-byte binary
-state per update). Each target gets the same script events; ``Target.counts`` tells how
-many avatar updates a received message holds (from its header only), ``Target.probe``
-reads a probe avatar's counter.
+"""What the load-test bots put on the wire and read back, per target: mien (protocol v3 StateUpdates
+and RoomFrames, delta entries included), the naive FastAPI relay (one JSON text message per update),
+the plain ``websockets`` broadcaster (a 13-byte binary state per update) and the batching peer (the
+same 13-byte states in, the changed ones concatenated in slot order out, one message at most 90
+times a second). Each target gets the same script events; ``Target.counts`` tells how many avatar
+updates a received message holds (from its header only), ``Target.probe`` reads a probe avatar's
+counter.
 
-A probe's counter k travels in its gaze: x = (k mod 255) - 127, y = (k div 255 mod 255) -
-127, in gaze codes (65025 values, minutes at 30 Hz). In mien's v3 frames a probe's gaze
-mostly arrives as a delta (the counter steps by one), so a receiver that notes probes
-holds each probe's gaze codes (``held``), from its Snapshots, joins and every frame."""
+A probe's counter k travels in its gaze: x = (k mod 255) - 127, y = (k div 255 mod 255) - 127, in
+gaze codes (65025 values, minutes at 30 Hz). In mien's v3 frames a probe's gaze mostly arrives as a
+delta (the counter steps by one), so a receiver that notes probes holds each probe's gaze codes
+(``held``), from its Snapshots, joins and every frame."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ from mien_protocol.quant import (
 )
 
 COUNTER_RANGE = 255 * 255
-TARGETS = ("mien", "naive", "websockets")
+TARGETS = ("mien", "batching", "naive", "websockets")
 
 
 def counter_gaze(k: int) -> tuple[float, float]:
@@ -290,6 +291,25 @@ def ws13_probe(
     return []
 
 
+def batch_counts(payload: bytes) -> int:
+    return len(payload) // 13
+
+
+def batch_probe(
+    payload: bytes, probes: int, held: dict[int, list[int]], members: set[int] | None = None
+) -> list[tuple[int, int]]:
+    """The probes' counters in a batch: 13-byte states in slot order, so the probes (the
+    lowest slots) come first and the scan stops at the first other slot."""
+    out: list[tuple[int, int]] = []
+    for pos in range(0, len(payload) - 12, 13):
+        slot = payload[pos] | payload[pos + 1] << 8
+        if slot >= probes:
+            break
+        x, y = struct.unpack_from("<bb", payload, pos + 6)
+        out.append((slot, gaze_counter(x, y)))
+    return out
+
+
 @dataclass(frozen=True)
 class Target:
     name: str
@@ -299,6 +319,7 @@ class Target:
 
 TARGET = {
     "mien": Target("mien", mien_counts, mien_probe),
+    "batching": Target("batching", batch_counts, batch_probe),
     "naive": Target("naive", naive_counts, naive_probe),
     "websockets": Target("websockets", ws13_counts, ws13_probe),
 }

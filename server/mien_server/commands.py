@@ -147,7 +147,10 @@ def serve(args: argparse.Namespace) -> int:
     tune_gc()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s:     %(name)s: %(message)s")
     logging.getLogger("alembic.runtime.plugins").setLevel(logging.WARNING)
-    MienServer(uvicorn_config(settings)).run()
+    config = uvicorn_config(settings)
+    if args.loop == "uvloop":  # measured: docs/PERFORMANCE.md
+        config.loop = "uvloop"
+    MienServer(config).run()
     return 0
 
 
@@ -162,5 +165,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--port", type=int, default=None, help="port (default 8000)")
     p.add_argument(
         "--data", type=Path, default=None, help="data folder: database and secret (default ./var)"
+    )
+    p.add_argument(
+        "--loop",
+        choices=("asyncio", "uvloop"),
+        default="asyncio",
+        help="the event loop: asyncio (the default) or uvloop (if installed; measured in "
+        "docs/PERFORMANCE.md)",
     )
     p.set_defaults(func=serve)

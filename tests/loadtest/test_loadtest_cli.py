@@ -1,5 +1,6 @@
 """``mien loadtest`` itself: a short real run against a spawned server writes a result
-with every field and sane values; other hosts and unbounded runs are refused."""
+with every field and sane values (per-receiver frames and gaps, the server's and the
+bots' CPU apart); other hosts and unbounded runs are refused."""
 
 from __future__ import annotations
 
@@ -37,12 +38,24 @@ def test_a_short_spawned_run_reports_every_field(tmp_path: Path) -> None:
     # eyes + gaze + head: 7-8 bytes an entry, 30 a second, plus shared frame overhead
     assert 200 <= doc["ws_bytes_per_avatar_per_receiver"] <= 500
     assert doc["tcp_bytes_per_avatar_per_receiver"] > doc["ws_bytes_per_avatar_per_receiver"]
-    assert 0 < doc["uplink_ws_bytes_per_avatar"] < 600
+    # ~20 bytes a tick; the 1.7 s window holds 51 +- 1 of an avatar's ticks (603 seen)
+    assert 0 < doc["uplink_ws_bytes_per_avatar"] < 650
     lat = doc["latency_ms"]
     assert lat["samples"] > 50 and 0 < lat["p50"] <= lat["p99"] < 1000
     assert doc["server_cpu_us_per_delivered"] > 0
     assert doc["server_rss_mib"]["peak"] > 10
-    assert doc["staleness"]["updates_max"] is not None
+    assert doc["arrival_age"]["updates_max"] is not None
+    # per receiver: every one of the 10 read frames all along (5 avatars: up to 90 a
+    # second), and no gap came near the window's length
+    f = doc["receivers_frames"]
+    assert f["receivers"] == 10
+    assert 20 <= f["frames_per_s"]["min"] <= f["frames_per_s"]["p50"] <= 95
+    assert 0 < f["max_gap_ms"]["p50"] <= f["max_gap_ms"]["max"] < 1000
+    assert f["max_gap_ticks"]["max"] == pytest.approx(f["max_gap_ms"]["max"] * 30 / 1e3)
+    # the server's CPU and the bots' apart, each in cores
+    assert 0 < doc["server_cpu_cores"] < 2 and 0 < doc["bots_cpu_cores"] < 4
+    assert doc["bot_processes"] >= 1
+    assert "frames/s per receiver" in proc.stdout and "CPU: server" in proc.stdout
 
 
 @pytest.mark.parametrize(

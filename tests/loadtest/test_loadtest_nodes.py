@@ -1,0 +1,120 @@
+"""``mien loadtest --server URL1,URL2``: two real ``mien serve`` processes, one room on
+each (``--spread rooms``); the report shows each node's receivers, deliveries, CPU and
+frames. ``--pin`` puts the servers on the first CPU and the bots on the others, and
+gives the servers back their CPUs afterwards."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from mien_loadtest.errors import LoadTestError
+from mien_loadtest.runner import Options, check, cpu_list
+
+MIEN = [sys.executable, "-m", "mien_cli"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.contextmanager
+def mien_serve(data: Path) -> Iterator[tuple[str, int]]:
+    """A plain ``mien serve`` on a free port; yields (URL, pid)."""
+    port = _free_port()
+    env = dict(
+        os.environ,
+        MIEN_SECRET=secrets.token_urlsafe(32),
+        MIEN_RATE_PER_S="90",
+        MIEN_RATE_BURST="120",
+    )
+    data.mkdir()
+    log = open(data / "server.log", "w")  # noqa: SIM115 - closed below
+    cmd = [*MIEN, "serve", "--port", str(port), "--data", str(data)]
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            assert proc.poll() is None, (data / "server.log").read_text()[-2000:]
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.2):
+                break
+            assert time.monotonic() < deadline, "mien serve did not start in 30 s"
+            time.sleep(0.1)
+        yield f"http://127.0.0.1:{port}", proc.pid
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="--pin needs two CPUs")
+def test_two_servers_one_room_each_pinned(tmp_path: Path) -> None:
+    out = tmp_path / "r.json"
+    every = sorted(os.sched_getaffinity(0))
+    with mien_serve(tmp_path / "a") as (url_a, pid_a), mien_serve(tmp_path / "b") as (url_b, pid_b):
+        args = ["loadtest", "--server", f"{url_a},{url_b}", "--rooms", "2", "--avatars", "3"]
+        args += ["--script", "continuous", "--duration", "3", "--pin", "--out", str(out)]
+        proc = subprocess.run(
+            [*MIEN, *args, "--quiet"], capture_output=True, text=True, timeout=120
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        # the servers have their CPUs back
+        assert sorted(os.sched_getaffinity(pid_a)) == every
+        assert sorted(os.sched_getaffinity(pid_b)) == every
+    doc = json.loads(out.read_text())
+    assert doc["errors"] == {} and doc["receivers"] == 6
+    nodes = doc["nodes"]
+    assert [n["url"] for n in nodes] == [url_a, url_b]
+    assert [n["pid"] for n in nodes] == [pid_a, pid_b]
+    for n in nodes:
+        # one room of 3 avatars changing every tick, seen by its 3 members, on each node
+        assert n["receivers"] == 3
+        assert 0.8 * 270 <= n["delivered_updates_per_s"] <= 1.05 * 270
+        assert n["server_cpu_cores"] > 0
+        assert n["frames_per_s"]["min"] >= 20  # no receiver starved
+        assert 0 < n["max_gap_ms"]["max"] < 1000
+    assert doc["delivered_updates_per_s"] == pytest.approx(
+        sum(n["delivered_updates_per_s"] for n in nodes)
+    )
+    assert doc["cpus"] == {"server": every[:1], "bots": every[1:]}
+    assert "node 1 " + url_b in proc.stdout and "CPU: server" in proc.stdout
+
+
+def test_bad_server_lists_and_cpu_sets_are_refused() -> None:
+    url = "http://127.0.0.1:8000"
+    with pytest.raises(LoadTestError, match="--rooms 2 or more"):
+        check(Options(server=f"{url},http://127.0.0.1:8001"))
+    with pytest.raises(LoadTestError, match="given twice"):
+        check(Options(server=f"{url},{url}", rooms=2))
+    with pytest.raises(LoadTestError, match="only loads servers on this machine"):
+        check(Options(server=f"{url},http://10.1.2.3:8000", rooms=2))
+    with pytest.raises(LoadTestError, match="SERVER_CPUS:BOT_CPUS"):
+        check(Options(spawn=True, taskset="0"))
+    with pytest.raises(LoadTestError, match="not a CPU list"):
+        check(Options(spawn=True, taskset="a:1"))
+    with pytest.raises(LoadTestError, match="is not one this process may use"):
+        check(Options(spawn=True, taskset="0:4096"))
+    assert cpu_list("0,2-3") == [0, 2, 3]
+    proc = subprocess.run(
+        [*MIEN, "loadtest", "--spawn", "--taskset", "x", "--out", "/dev/null"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2 and "--taskset" in proc.stderr
