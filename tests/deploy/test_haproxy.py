@@ -1,0 +1,110 @@
+"""Three ``mien serve`` nodes behind haproxy, configured by docker/haproxy.cfg (the file
+the compose ``cluster`` profile runs), all on free ports: websocket joins through haproxy
+are spread over the nodes (leastconn); SIGTERM on one node makes its /readyz 503, and
+haproxy's check takes it out (L7 status 503) while it is still running; its members get
+1012, rejoin through haproxy on the other nodes, and resync there (Roster and Snapshot,
+seen by the members already there, and their state changes flow); the node exits 0 in
+its grace. Without Redis (MIEN_REDIS_URL) each node holds its own copy of the room, so a
+member's roster is the members of its node."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from deploy_helpers import seed, start_haproxy, start_node, ws_connections
+
+from mien_client.client import RoomClient
+from mien_client.rest import Api
+from mien_protocol.errors import CloseCode
+from mien_protocol.messages import Fields
+
+pytestmark = pytest.mark.slow
+
+DRAIN_S = 5.0
+DELAY_S = 3.0  # readyz 503 this long before the sockets close: the check sees it first
+MEMBERS = 6
+
+
+async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_rejoin(
+    tmp_path: Path, fitted: Any
+) -> None:
+    data = tmp_path / "data"
+    seeded = await seed(data, fitted, MEMBERS)
+    env = {"drain_s": str(DRAIN_S), "drain_delay_s": str(DELAY_S)}
+    nodes = [start_node(f"mien{i}", data, tmp_path, **env) for i in (1, 2, 3)]
+    lb = None
+    members: list[RoomClient] = []
+    try:
+        await asyncio.gather(*(asyncio.to_thread(n.wait_ready) for n in nodes))
+        lb = start_haproxy(nodes, tmp_path)
+        await asyncio.to_thread(lb.wait_status, {"mien1": "UP", "mien2": "UP", "mien3": "UP"})
+        async with Api(lb.url) as api:
+            for creds in seeded.avatars:
+                m = RoomClient(api, seeded.access, [creds], backoff=(0.05, 0.5), give_up_after=15)
+                await m.start()
+                members.append(m)
+            spread = [ws_connections(n) for n in nodes]
+            assert spread == [2, 2, 2], f"leastconn spread the joins as {spread}"
+
+            sent = nodes[0].sigterm()
+            took = await asyncio.to_thread(lb.wait_status, {"mien1": "DOWN"}, 5.0)
+            row = lb.servers()["mien1"]
+            assert nodes[0].proc.poll() is None, "taken out by the check, not by the exit"
+            assert (row["check_status"], row["check_code"]) == ("L7STS", "503"), row
+            assert took < DELAY_S, f"haproxy took {took:.2f} s to take the node out"
+
+            movers = []
+            for m in members:
+                if m.closes:
+                    movers.append(m)
+            deadline = time.monotonic() + DRAIN_S
+            while len(movers) < 2 and time.monotonic() < deadline:
+                await asyncio.sleep(0.05)
+                movers = [m for m in members if m.closes]
+            assert len(movers) == 2, [m.closes for m in members]
+            for m in movers:
+                assert m.closes[0][0] == CloseCode.SERVICE_RESTART, m.closes
+                await m.wait_for(lambda v, m=m: m.connects == 2 and v.synced, timeout=5)
+            rejoined = time.monotonic() - sent
+            assert rejoined < DELAY_S + 2.0, f"members back {rejoined:.2f} s after SIGTERM"
+            while nodes[0].proc.poll() is None:
+                assert time.monotonic() - sent < DRAIN_S + 2, nodes[0].text()
+                await asyncio.sleep(0.05)
+            assert nodes[0].proc.returncode == 0, nodes[0].text()
+            assert time.monotonic() - sent < DRAIN_S
+            assert [ws_connections(n) for n in nodes[1:]] in ([3, 3], [4, 2], [2, 4])
+
+            # resynced where they landed: each mover is in the roster of the members on
+            # its new node, and its state reaches them
+            stayers = [m for m in members if not m.closes]
+            for i, m in enumerate(movers):
+                me = m.avatars[0].avatar_id
+                assert me in m.view.members.values()
+                peers = [s for s in stayers if me in s.view.members.values()]
+                if not peers:
+                    for s in stayers:  # the roster update may still be on its way
+                        await s.wait_for(lambda v: len(v.members) >= 2, timeout=3)
+                    peers = [s for s in stayers if me in s.view.members.values()]
+                assert peers, "no member on the new node sees the mover"
+                m.set_state(me, Fields(expressions=((2 + i, 1.0),)))
+                slot = m.view.slot_of(me)
+                assert slot is not None
+                for p in peers:
+                    await p.wait_for(
+                        lambda v, me=me, i=i: any(
+                            a == me and v.targets[s].expressions == ((2 + i, 1.0),)
+                            for s, a in v.members.items()
+                        ),
+                        timeout=5,
+                    )
+    finally:
+        for m in members:
+            await m.close()
+        if lb is not None:
+            lb.stop()
+        for n in nodes:
+            n.stop()
