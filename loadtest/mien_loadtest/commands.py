@@ -5,14 +5,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from mien_loadtest import report
 from mien_loadtest.errors import LoadTestError
 from mien_loadtest.runner import LIMITS, SCRIPTS, SPREADS, Options, run
 from mien_loadtest.wire import TARGETS
+
+
+def _terminated(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(128 + signum)
 
 
 def cmd_loadtest(args: argparse.Namespace) -> int:
@@ -36,6 +42,9 @@ def cmd_loadtest(args: argparse.Namespace) -> int:
     if args.loop and not args.spawn:
         print("mien loadtest: --loop is for --spawn (start your server with it)", file=sys.stderr)
         return 2
+    # a SIGTERM (timeout(1), a CI runner) unwinds like Ctrl-C, so the servers and bot
+    # processes this run started are stopped on the way out, not left running
+    signal.signal(signal.SIGTERM, _terminated)
     try:
         doc = run(opts)
     except LoadTestError as e:

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from mien_loadtest.errors import LoadTestError
@@ -56,6 +57,33 @@ def test_a_short_spawned_run_reports_every_field(tmp_path: Path) -> None:
     assert 0 < doc["server_cpu_cores"] < 2 and 0 < doc["bots_cpu_cores"] < 4
     assert doc["bot_processes"] >= 1
     assert "frames/s per receiver" in proc.stdout and "CPU: server" in proc.stdout
+
+
+def test_sigterm_stops_the_server_and_bots_it_started(tmp_path: Path) -> None:
+    args = ["--spawn", "--avatars", "4", "--script", "continuous", "--duration", "60"]
+    proc = subprocess.Popen(
+        [*MIEN, *args, "--out", str(tmp_path / "r.json"), "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        me = psutil.Process(proc.pid)
+        deadline = time.monotonic() + 60
+        kids: list[psutil.Process] = []
+        while time.monotonic() < deadline:  # until the server and the bots are running
+            kids = me.children(recursive=True)
+            if any("mien_loadtest.bots" in " ".join(k.cmdline()) for k in kids):
+                break
+            time.sleep(0.2)
+        assert any("serve" in k.cmdline() for k in kids), [k.cmdline() for k in kids]
+        proc.terminate()
+        assert proc.wait(30) == 128 + 15
+        _, alive = psutil.wait_procs(kids, timeout=15)
+        assert alive == []
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 @pytest.mark.parametrize(
