@@ -8,7 +8,6 @@ a failed fit never leaves a partial bundle."""
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import shutil
 import tempfile
@@ -20,6 +19,7 @@ import numpy as np
 from PIL import Image
 
 from mien_face import masks
+from mien_face.avatar_meta import FORMAT, VERSION, parse_avatar_json
 from mien_face.backdrop import make_backdrop
 from mien_face.errors import BundleError, ImageError, UVSetError
 from mien_face.fitting import (
@@ -34,12 +34,14 @@ from mien_face.images import encode_png, load_image
 from mien_face.mesh import F64, Mesh, default_mesh
 from mien_face.uvset import UVSet
 from mien_face.wrinkles import synth_wrinkles
+from mien_protocol import safejson
 
 if TYPE_CHECKING:
     from mien_face.landmarks import FaceLandmarks
 
-FORMAT = "mien-avatar"
-VERSION = 1
+__all__ = ["FORMAT", "IMAGE_FILES", "OPTIONAL_FILES", "VERSION", "Bundle", "make_bundle"]
+#: uvset.json nests 3 deep (uv > pair, steps > step > by)
+UVSET_MAX_DEPTH = 8
 IMAGE_FILES = (
     "texture.png",
     "closed.png",
@@ -74,7 +76,7 @@ class Bundle:
             "eyeball.png": encode_png(self.eyeball),
             "pupil_mask.png": encode_png(self.pupil_mask),
             "hole_mask.png": encode_png(self.hole_mask),
-            "uvset.json": (json.dumps(self.uvset.to_json(), indent=1) + "\n").encode(),
+            "uvset.json": (safejson.dumps(self.uvset.to_json(), indent=1) + "\n").encode(),
         }
         if self.wrinkles is not None:
             out["wrinkles.png"] = encode_png(self.wrinkles)
@@ -90,7 +92,7 @@ class Bundle:
             texture_size=list(self.texture.size),
             files={k: hashlib.sha256(v).hexdigest() for k, v in out.items()},
         )
-        out["avatar.json"] = (json.dumps(meta, indent=1, sort_keys=True) + "\n").encode()
+        out["avatar.json"] = (safejson.dumps(meta, indent=1, sort_keys=True) + "\n").encode()
         return out
 
     def write(self, directory: Path, *, force: bool = False) -> None:
@@ -132,14 +134,16 @@ class Bundle:
         missing = [n for n in (*IMAGE_FILES, "uvset.json", "avatar.json") if n not in files]
         if missing:
             raise BundleError(f"avatar bundle lacks {', '.join(missing)}")
+        meta = parse_avatar_json(files["avatar.json"])  # the whole schema, or BundleError
         try:
-            meta = json.loads(files["avatar.json"])
-            uv_raw = json.loads(files["uvset.json"])
-        except (ValueError, UnicodeDecodeError) as e:
-            raise BundleError(f"avatar bundle has malformed JSON: {e}") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise BundleError(f"avatar.json is not a {FORMAT!r} document")
+            uv_raw = safejson.loads(files["uvset.json"], max_depth=UVSET_MAX_DEPTH)
+        except ValueError as e:  # also UnicodeDecodeError and the depth/NaN refusals
+            raise BundleError(f"uvset.json is not valid JSON: {e}") from None
         uvset = UVSet.from_json(uv_raw, mesh)
+        if meta.get("mesh", uvset.mesh) != uvset.mesh:
+            raise BundleError(
+                f"avatar.json names mesh {meta['mesh']!r}; uvset.json is for {uvset.mesh!r}"
+            )
         modes = {
             "texture.png": "RGBA",
             "closed.png": "RGB",
@@ -156,6 +160,11 @@ class Bundle:
             if name in files:
                 ims[name] = load_image(files[name], what=name, mode=modes[name])
         size = ims["texture.png"].size
+        if tuple(meta.get("texture_size", size)) != size:
+            raise BundleError(
+                f"avatar.json gives texture_size {meta['texture_size']}; texture.png is "
+                f"{size[0]}×{size[1]}"
+            )
         for name, im in ims.items():
             if im.size != size:
                 raise ImageError(

@@ -115,10 +115,65 @@ class UVSet:
         pupils = _points(obj.get("pupils_uv"), "pupils_uv")
         if pupils.shape[0] != 2:
             raise UVSetError("pupils_uv must hold two points (subject's left, right)")
-        steps = obj.get("steps", [])
-        if not isinstance(steps, list) or not all(isinstance(s, dict) for s in steps):
-            raise UVSetError("'steps' must be a list of objects")
-        return cls(uv=uv, ipd_uv=ipd, pupils_uv=pupils, mesh=mesh.name, steps=tuple(steps))
+        steps = _steps(obj.get("steps", []), mesh)
+        return cls(uv=uv, ipd_uv=ipd, pupils_uv=pupils, mesh=mesh.name, steps=steps)
+
+
+#: A step's keys by op, as the adjustment methods above record them.
+STEP_KEYS: dict[str, frozenset[str]] = {
+    "shift_all": frozenset({"op", "by"}),
+    "shift_strip": frozenset({"op", "strip", "by"}),
+    "nudge": frozenset({"op", "vertices", "by"}),
+    "clamp": frozenset({"op"}),
+}
+#: The most steps a UV set records (a no-click fit records about 150).
+MAX_STEPS = 4096
+#: A recorded move is within -1..1 of the texture; an editor's drag may pass the edge.
+MAX_STEP = 2.0
+
+
+def _steps(value: Any, mesh: Mesh) -> tuple[dict[str, Any], ...]:
+    """Validate the record of adjustment steps: each one a known op with exactly its
+    keys, finite moves, known strips and vertices (a record with NaN or Infinity would
+    be served as JSON no browser parses)."""
+    if not isinstance(value, list) or len(value) > MAX_STEPS:
+        raise UVSetError(f"'steps' must be a list of at most {MAX_STEPS} objects")
+    for k, step in enumerate(value):
+        where = f"steps[{k}]"
+        if not isinstance(step, dict):
+            raise UVSetError(f"{where} must be an object")
+        op = step.get("op")
+        keys = STEP_KEYS.get(op) if isinstance(op, str) else None
+        if keys is None:
+            raise UVSetError(f"{where}: 'op' must be one of {', '.join(STEP_KEYS)}, not {op!r}")
+        if set(step) != keys:
+            raise UVSetError(f"{where}: a {op} step has exactly the keys {', '.join(sorted(keys))}")
+        if "by" in keys:
+            by = step["by"]
+            if (
+                not isinstance(by, list)
+                or len(by) != 2
+                or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in by)
+                or not all(math.isfinite(c) and abs(c) <= MAX_STEP for c in by)
+            ):
+                raise UVSetError(
+                    f"{where}: 'by' must be two finite numbers within -{MAX_STEP:g}..{MAX_STEP:g}"
+                )
+        strip = step.get("strip")
+        if op == "shift_strip" and (not isinstance(strip, str) or strip not in mesh.strips):
+            raise UVSetError(
+                f"{where}: unknown strip {str(strip)[:64]!r} (strips: {', '.join(mesh.strips)})"
+            )
+        if op == "nudge":
+            vs = step["vertices"]
+            if not isinstance(vs, list) or not all(
+                type(v) is int and 0 <= v < mesh.vertex_count for v in vs
+            ):
+                raise UVSetError(
+                    f"{where}: 'vertices' must be a list of vertex indices "
+                    f"0..{mesh.vertex_count - 1}"
+                )
+    return tuple(value)
 
 
 def _vec(by: Sequence[float], what: str) -> F64:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from . import safejson
 from .errors import CloseCode, LocalProtocolError, RemoteProtocolError
 from .messages import (
     MAX_AVATAR_ID_LENGTH,
@@ -32,6 +33,8 @@ MAX_CONTROL_SIZE = 65536
 MAX_ROSTER_SIZE = 1 << 20
 #: Tokens and URLs are opaque strings, bounded so a hostile peer cannot make us store much.
 MAX_STRING_LENGTH = 4096
+#: The deepest nesting of arrays/objects accepted (a Roster is 4 deep); deeper: 4400.
+MAX_CONTROL_DEPTH = 16
 #: v4 Latency: a round trip is reported in whole milliseconds, at most a minute.
 MAX_LATENCY_MS = 60000
 
@@ -95,8 +98,8 @@ def decode_control(text: str | bytes, max_size: int = MAX_ROSTER_SIZE) -> Contro
             code=CloseCode.MESSAGE_TOO_BIG,
         )
     try:
-        obj = json.loads(text)
-    except (ValueError, UnicodeDecodeError) as exc:
+        obj = safejson.loads(text, max_depth=MAX_CONTROL_DEPTH)
+    except ValueError as exc:  # also UnicodeDecodeError, safejson.JSONLimitError
         raise RemoteProtocolError(f"control message is not valid JSON: {exc}") from None
     if not isinstance(obj, dict):
         raise RemoteProtocolError("control message is not a JSON object")

@@ -129,6 +129,7 @@ _ERROR_DESCRIPTIONS = {
     403: "The credential given does not allow this",
     404: "No such resource",
     409: "That name already exists",
+    410: "A stored record that cannot be read (its owner may delete it)",
     413: "The body is over the upload cap",
     422: "Well-formed but invalid; the message names the problem",
 }

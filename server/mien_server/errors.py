@@ -12,6 +12,7 @@ message, then a close frame with the same code and reason). Nothing half-done is
     │   ├── Forbidden            403                        the credential does not allow this
     │   ├── NotFound             404                        no such avatar, room, asset
     │   ├── Conflict             409                        a name that already exists
+    │   ├── Gone                 410                        a stored record that cannot be read
     │   ├── ContentTooLarge      413                        a body over the upload cap
     │   │   └── BodyTooLarge     413                        ... found while streaming it (app)
     │   └── Unprocessable        422                        well-formed but invalid
@@ -87,6 +88,14 @@ class NotFound(ApiError):
 class Conflict(ApiError):
     http_status = 409
     code = "conflict"
+
+
+class Gone(ApiError):
+    """A stored record that can no longer be served (written by an older server that did
+    not check it); its owner may still delete it."""
+
+    http_status = 410
+    code = "unreadable"
 
 
 class ContentTooLarge(ApiError):
@@ -207,6 +216,7 @@ STATUS_CODES: dict[int, str] = {
     404: "not_found",
     405: "method_not_allowed",
     409: "conflict",
+    410: "gone",
     413: "too_large",
     415: "unsupported_media_type",
     422: "invalid",

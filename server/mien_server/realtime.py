@@ -722,6 +722,9 @@ class WsEndpoint:
                 else Refusal(CloseCode.TRY_AGAIN_LATER, "handshake timed out")
             )
             rt.count_close(why.close_code)
+            if why.close_code in (CloseCode.PROTOCOL_ERROR, CloseCode.MESSAGE_TOO_BIG):
+                # a bad message: one line, the reason names the problem (no traceback)
+                log.info("websocket %s: closed %d %s", address, why.close_code, why.reason)
             if not accepted:
                 try:
                     await send(accept)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import inspect
+import logging
 import socket
 import time
 from collections.abc import Callable
@@ -40,6 +41,7 @@ from .errors import MienError, Refusal, refusal
 from .framing import Payload, apply_mask
 from .settings import Settings
 
+log = logging.getLogger("mien.realtime")
 UVICORN_TESTED = ("0.56",)  # uvicorn versions the protocol hook below is tested with
 
 # frame bytes the fast path compares against (framing's names, bound here once)
@@ -391,6 +393,27 @@ class MienWebSocketProtocol(WebSocketsSansIOProtocol):
         super().keepalive_timeout()
         self.transport.abort()
 
+    def send_receive_event_to_app(self) -> None:
+        """A whole message for the ASGI side. A text message that is not UTF-8 is failed
+        with 1007 (RFC 6455 8.1) as uvicorn does, but logged in one line: uvicorn logs a
+        full traceback for each, which any client can make it write."""
+        if self.curr_msg_data_type == "text" and not self.close_sent:
+            data = self.frames[0] if len(self.frames) == 1 else b"".join(self.frames)
+            try:
+                data.decode()  # text messages are the rare control messages
+            except UnicodeDecodeError as e:
+                self.frames = []
+                peer = f"{self.client[0]}:{self.client[1]}" if self.client else "?"
+                log.info(
+                    "websocket %s: invalid UTF-8 at byte %d of a text message; closed 1007",
+                    peer,
+                    e.start,
+                )
+                self.conn.send_close(1007, "invalid UTF-8 in a text message")
+                self.handle_parser_exception()
+                return
+        super().send_receive_event_to_app()
+
 
 def websocket_protocol(settings: Settings) -> type[MienWebSocketProtocol]:
     """``MienWebSocketProtocol`` with this server's send timeout and frame cap."""
@@ -412,7 +435,14 @@ def uvicorn_hook_problems() -> list[str]:
     from uvicorn.server import ServerState
 
     problems = []
-    for name in ("connection_made", "handle_connect", "data_received", "keepalive_timeout"):
+    for name in (
+        "connection_made",
+        "handle_connect",
+        "data_received",
+        "keepalive_timeout",
+        "send_receive_event_to_app",
+        "handle_parser_exception",
+    ):
         if not callable(getattr(WebSocketsSansIOProtocol, name, None)):
             problems.append(f"WebSocketsSansIOProtocol.{name} is gone")
     if "data" not in inspect.signature(WebSocketsSansIOProtocol.data_received).parameters:

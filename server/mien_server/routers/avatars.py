@@ -8,22 +8,28 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import PurePosixPath
 from typing import Annotated, Any, TypeVar
 
 from fastapi import APIRouter, Body, File, Form, Query, Request, Response, UploadFile
+from pydantic import ValidationError
 
+from mien_face.avatar_meta import describe, stored_source
+from mien_face.errors import BundleError, UVSetError
 from mien_face.fit import fit_photo
+from mien_face.uvset import UVSet
 from mien_protocol.errors import CloseCode
 from mien_server.api_models import Avatar, AvatarCreated, AvatarList, error_responses
 from mien_server.deps import ApiKeyGuard, AvatarId, OwnedAvatar, Services, ServicesDep, StoreDep
-from mien_server.errors import NotFound, Unprocessable
+from mien_server.errors import Gone, NotFound, Unprocessable
 from mien_server.routers import images
 from mien_server.store import AvatarRecord
 
 router = APIRouter(prefix="/api/avatars", tags=["avatars"])
+log = logging.getLogger("mien.server")
 T = TypeVar("T")
 
 
@@ -35,14 +41,32 @@ class ImageName(StrEnum):
 
 
 def avatar_out(rec: AvatarRecord) -> Avatar:
-    return Avatar(
-        id=rec.id,
-        name=rec.name,
-        created=rec.created,
-        texture_size=rec.texture_size,
-        assets=rec.assets(),
-        source=dict(rec.meta.get("source") or {}),
-    )
+    """The record as the API shows it; ``Gone`` when a stored row cannot be shown (one
+    written by an older server that did not check its metadata): log it, never 500."""
+    try:
+        if rec.problem:
+            raise BundleError(rec.problem)
+        return Avatar(
+            id=rec.id,
+            name=rec.name,
+            created=rec.created,
+            texture_size=rec.texture_size,
+            assets=rec.assets(),
+            source=stored_source(rec.meta),
+        )
+    except (BundleError, ValidationError) as e:
+        why = str(e) if isinstance(e, BundleError) else describe(e, "stored avatar")
+        raise Gone(
+            f"avatar {rec.id!r} is stored with metadata this server cannot show ({why}); "
+            "its owner can delete it",
+            code="unreadable_avatar",
+        ) from None
+
+
+def _usable(rec: AvatarRecord) -> AvatarRecord:
+    """``rec``, or ``Gone`` when it is a stored row this server cannot show."""
+    avatar_out(rec)
+    return rec
 
 
 def _parse_landmarks(text: str) -> dict[str, Any]:
@@ -188,10 +212,16 @@ async def list_avatars(
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> AvatarList:
     recs = await store.list_avatars(limit=limit, offset=offset)
-    return AvatarList(avatars=[avatar_out(r) for r in recs])
+    out = []
+    for r in recs:
+        try:
+            out.append(avatar_out(r))
+        except Gone as e:  # one bad row must not hide everyone else's avatars
+            log.warning("GET /api/avatars skips avatar %s: %s", r.id, e.message)
+    return AvatarList(avatars=out)
 
 
-@router.get("/{avatar_id}", response_model=Avatar, responses=error_responses(404, 422))
+@router.get("/{avatar_id}", response_model=Avatar, responses=error_responses(404, 410, 422))
 async def get_avatar(avatar_id: AvatarId, store: StoreDep) -> Avatar:
     rec = await store.get_avatar(avatar_id)
     if rec is None:
@@ -218,20 +248,28 @@ async def delete_avatar(avatar_id: OwnedAvatar, store: StoreDep, request: Reques
 @router.get(
     "/{avatar_id}/uvset",
     response_model=dict[str, Any],
-    responses=error_responses(404, 422),
+    responses=error_responses(404, 410, 422),
     summary="The avatar's fitted UV set",
 )
 async def get_uvset(avatar_id: AvatarId, store: StoreDep) -> dict[str, Any]:
     rec = await store.get_avatar(avatar_id)
     if rec is None:
         raise NotFound(f"no avatar {avatar_id!r}")
+    try:
+        UVSet.from_json(_usable(rec).uvset)  # what is served is strict JSON, no NaN
+    except UVSetError as e:
+        raise Gone(
+            f"avatar {avatar_id!r} is stored with a UV set this server cannot serve ({e}); "
+            "its owner can replace it (PUT) or delete the avatar",
+            code="unreadable_uvset",
+        ) from None
     return rec.uvset
 
 
 @router.put(
     "/{avatar_id}/uvset",
     response_model=dict[str, Any],
-    responses=error_responses(400, 401, 403, 404, 413, 422),
+    responses=error_responses(400, 401, 403, 404, 410, 413, 422),
     summary="Replace the UV set (validated against the mesh)",
 )
 async def put_uvset(
@@ -241,6 +279,10 @@ async def put_uvset(
     uvset: Annotated[dict[str, Any], Body(description="a mien-uvset document")],
 ) -> dict[str, Any]:
     normalised, data = images.uvset_file(uvset)
+    old = await store.get_avatar(avatar_id)
+    if old is None:
+        raise NotFound(f"no avatar {avatar_id!r}")
+    _usable(old)  # its avatar.json is recomposed from the stored meta
     rec = await store.replace_files(avatar_id, {"uvset.json": data}, uvset=normalised)
     if rec is None:
         raise NotFound(f"no avatar {avatar_id!r}")
@@ -252,7 +294,7 @@ async def put_uvset(
 @router.put(
     "/{avatar_id}/images/{image}",
     response_model=Avatar,
-    responses=error_responses(400, 401, 403, 404, 413, 422),
+    responses=error_responses(400, 401, 403, 404, 410, 413, 422),
     summary="Replace the eyes-closed image, a mask or the wrinkle image",
 )
 async def put_image(
@@ -265,6 +307,7 @@ async def put_image(
     rec = await store.get_avatar(avatar_id)
     if rec is None:
         raise NotFound(f"no avatar {avatar_id!r}")
+    _usable(rec)
     texture = await store.blob(rec.files["texture.png"])
     if texture is None:
         raise NotFound(f"avatar {avatar_id!r} has lost its texture")

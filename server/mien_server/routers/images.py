@@ -20,6 +20,7 @@ from mien_face.bundle import IMAGE_FILES, OPTIONAL_FILES, Bundle
 from mien_face.errors import ImageError
 from mien_face.images import FORMATS, encode_png, load_image
 from mien_face.uvset import UVSet
+from mien_protocol import safejson
 from mien_server.errors import Unprocessable
 
 BUNDLE_FILES = (*IMAGE_FILES, *OPTIONAL_FILES, "uvset.json", "avatar.json")
@@ -110,7 +111,7 @@ def load_bundle(files: dict[str, bytes], *, name: str | None, max_pixels: int) -
 def uvset_file(obj: Any) -> tuple[dict[str, Any], bytes]:
     """Validate a UV set; returns (normalised JSON, uvset.json bytes as bundles hold it)."""
     uv = UVSet.from_json(obj).to_json()
-    return uv, (json.dumps(uv, indent=1) + "\n").encode()
+    return uv, (safejson.dumps(uv, indent=1) + "\n").encode()
 
 
 def replace_image(

@@ -20,7 +20,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import delete, event, exists, func, select, text
+from sqlalchemy import Text, cast, delete, event, exists, func, select, text
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
@@ -32,6 +32,7 @@ from sqlalchemy.ext.asyncio import (
 )
 
 from mien_face.expressions import ExpressionLibrary, default_library
+from mien_protocol import safejson
 from mien_server import auth
 from mien_server.directory import AvatarInfo, RoomInfo
 from mien_server.errors import Conflict
@@ -39,6 +40,8 @@ from mien_server.store import migrate
 from mien_server.store.tables import AvatarFileRow, AvatarRow, BlobRow, ExpressionRow, RoomRow
 
 _UPSERT: dict[str, Any] = {"sqlite": sqlite.insert, "postgresql": postgresql.insert}
+#: A stored avatar's JSON columns nest a few levels (uvset.json's steps are the deepest).
+STORED_JSON_DEPTH = 32
 MEDIA_TYPES = {".png": "image/png", ".jpg": "image/jpeg", ".json": "application/json"}
 
 
@@ -84,6 +87,9 @@ class AvatarRecord:
     uvset: dict[str, Any]
     meta: dict[str, Any]
     files: dict[str, str]  # file name -> sha256
+    # why the row's JSON columns could not be read (then uvset/meta are {}): a row written
+    # by an older server, or by hand; the routes refuse to serve it but can delete it
+    problem: str | None = None
 
     def assets(self) -> dict[str, str]:
         return {name: asset_path(sha) for name, sha in sorted(self.files.items())}
@@ -276,21 +282,47 @@ class Store:
             out[avatar_id][name] = sha
         return out
 
+    # An avatar row with its JSON columns as text, parsed by ``_record``: a column that
+    # does not parse (or nests absurdly deep) marks that one record, never the query.
+    _AVATAR_COLUMNS = (
+        AvatarRow.id,
+        AvatarRow.name,
+        AvatarRow.created,
+        AvatarRow.texture_w,
+        AvatarRow.texture_h,
+        cast(AvatarRow.uvset, Text),
+        cast(AvatarRow.meta, Text),
+    )
+
     @staticmethod
-    def _record(row: AvatarRow, files: dict[str, str]) -> AvatarRecord:
+    def _record(row: Any, files: dict[str, str]) -> AvatarRecord:
+        avatar_id, name, created, w, h, uvset_text, meta_text = row
+        docs: list[dict[str, Any]] = []
+        problem = None
+        for column, text_value in (("uvset", uvset_text), ("meta", meta_text)):
+            try:
+                doc = safejson.loads(text_value or "", max_depth=STORED_JSON_DEPTH)
+            except ValueError as e:
+                doc, problem = {}, problem or f"its {column} column is not JSON ({e})"
+            if not isinstance(doc, dict):
+                doc, problem = {}, problem or f"its {column} column is not a JSON object"
+            docs.append(doc)
         return AvatarRecord(
-            id=row.id,
-            name=row.name,
-            created=_utc(row.created),
-            texture_size=(row.texture_w, row.texture_h),
-            uvset=row.uvset,
-            meta=row.meta,
+            id=avatar_id,
+            name=str(name),
+            created=_utc(created),
+            texture_size=(int(w), int(h)),
+            uvset=docs[0],
+            meta=docs[1],
             files=files,
+            problem=problem,
         )
 
     async def get_avatar(self, avatar_id: str) -> AvatarRecord | None:
         async with self._read() as s:
-            row = await s.get(AvatarRow, avatar_id)
+            row = (
+                await s.execute(select(*self._AVATAR_COLUMNS).where(AvatarRow.id == avatar_id))
+            ).one_or_none()
             if row is None:
                 return None
             files = await self._files_of(s, [avatar_id])
@@ -299,17 +331,15 @@ class Store:
     async def list_avatars(self, *, limit: int = 100, offset: int = 0) -> list[AvatarRecord]:
         async with self._read() as s:
             rows = list(
-                (
-                    await s.execute(
-                        select(AvatarRow)
-                        .order_by(AvatarRow.created, AvatarRow.id)
-                        .limit(limit)
-                        .offset(offset)
-                    )
-                ).scalars()
+                await s.execute(
+                    select(*self._AVATAR_COLUMNS)
+                    .order_by(AvatarRow.created, AvatarRow.id)
+                    .limit(limit)
+                    .offset(offset)
+                )
             )
-            files = await self._files_of(s, [r.id for r in rows])
-            return [self._record(r, files[r.id]) for r in rows]
+            files = await self._files_of(s, [r[0] for r in rows])
+            return [self._record(r, files[r[0]]) for r in rows]
 
     async def owner_matches(self, avatar_id: str, token: str) -> bool | None:
         """None: no such avatar; else whether ``token`` is its owner token."""
