@@ -95,6 +95,7 @@ class Invite(BaseModel):
     invite_token: str
     invite_url: str
     expires: int = Field(description="Unix time the invite stops working")
+    jti: str = Field(description="the invite's id: DELETE /api/rooms/{id}/tokens/{jti} revokes it")
 
 
 class AvatarClaim(BaseModel):
@@ -117,10 +118,23 @@ class TokenRequest(BaseModel):
 
 
 class JoinToken(BaseModel):
-    token: str = Field(description="signed join token for the websocket")
+    token: str = Field(description="join token for the websocket (a JWT, protocol/SPEC.md)")
     room: str
     avatars: list[str]
     expires: int = Field(description="Unix time the token stops working")
+    jti: str = Field(description="the token's id: DELETE /api/rooms/{id}/tokens/{jti} revokes it")
+
+
+class Revoked(BaseModel):
+    room: str
+    jti: str | None = Field(description="the revoked token's id; null: every token of the room")
+    not_before: float | None = Field(
+        description="Unix time: the room's tokens issued before it are refused (null: one token)"
+    )
+    sessions_closed: int = Field(
+        description="live sessions this node closed (4001); other nodes close theirs within "
+        "MIEN_REVOCATION_POLL_S"
+    )
 
 
 _ERROR_DESCRIPTIONS = {

@@ -79,6 +79,8 @@ def resolve_secret(settings: Settings) -> Settings:
     """Settings with ``secret`` set: the configured one, else data_dir/secret (made once,
     0600, never rewritten)."""
     if settings.secret:
+        if len(settings.secret.encode()) < 32:
+            log.warning("MIEN_SECRET is under 32 bytes: RFC 7518 wants 32+ for HS256 tokens")
         return settings
     path = settings.data_dir / "secret"
     path.parent.mkdir(parents=True, exist_ok=True)

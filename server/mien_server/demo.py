@@ -136,11 +136,10 @@ async def seed(settings: Settings, *, log: Callable[[str], None] = print) -> Dem
     finally:
         await store.close()
     _write_private(state_path, {"room": ROOM_ID, "room_key": room_key, "avatars": known})
-    secret = settings.secret or ""
+    tokens = auth.Tokens.from_settings(settings)
     base = settings.base_url()
-    invite = auth.sign(secret, "invite", ROOM_ID, ttl_s=30 * 24 * 3600)
-    join = auth.sign(
-        secret,
+    invite = tokens.sign("invite", ROOM_ID, ttl_s=30 * 24 * 3600)
+    join = tokens.sign(
         "join",
         ROOM_ID,
         [a["id"] for a in known.values()],

@@ -13,6 +13,7 @@ from typing import Annotated
 from fastapi import Depends, Path, Request, Security
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
+from mien_server import auth
 from mien_server.errors import Forbidden, NotFound, Unauthorized
 from mien_server.settings import Settings
 from mien_server.store import Store
@@ -32,6 +33,11 @@ class Services:
     def secret(self) -> str:
         assert self.settings.secret is not None
         return self.settings.secret
+
+    @property
+    def tokens(self) -> auth.Tokens:
+        """Signs and checks join and invite tokens (JWTs) as configured."""
+        return auth.Tokens.from_settings(self.settings)
 
 
 def get_services(request: Request) -> Services:

@@ -24,7 +24,33 @@ class RoomInfo:
     library_version: str  # expression library version in force for the room
 
 
+@dataclass(frozen=True, slots=True)
+class Revocation:
+    """A revoked token (``jti``), or every token of the room issued before
+    ``not_before`` (Unix seconds; ``jti`` None). ``id`` orders revocations."""
+
+    id: int
+    room_id: str
+    jti: str | None
+    not_before: float | None
+
+    def refuses(self, room_id: str, jti: str, issued_at: float) -> bool:
+        if self.room_id != room_id:
+            return False
+        if self.jti is not None:
+            return self.jti == jti
+        return self.not_before is not None and issued_at < self.not_before
+
+
 class Directory(Protocol):
     async def room(self, room_id: str) -> RoomInfo | None: ...
 
     async def avatar(self, avatar_id: str) -> AvatarInfo | None: ...
+
+    async def token_refusal(self, room_id: str, jti: str, issued_at: float) -> str | None:
+        """Why the token (room, jti, iat) is revoked, or None when it is not."""
+        ...
+
+    async def revocations_since(self, cursor: int | None) -> tuple[int, list[Revocation]]:
+        """Revocations made after ``cursor`` and the new cursor (None: the cursor now)."""
+        ...

@@ -52,7 +52,7 @@ from mien_protocol.messages import (
 )
 
 from . import framing
-from .auth import Claims, verify
+from .auth import Claims, Tokens
 from .backplane import (
     AvatarJoined,
     AvatarLeft,
@@ -61,7 +61,7 @@ from .backplane import (
     Event,
     InProcessBackplane,
 )
-from .directory import AvatarInfo, Directory, RoomInfo
+from .directory import AvatarInfo, Directory, Revocation, RoomInfo
 from .errors import MienError, Refusal, RoomError, refusal
 from .framing import Payload
 from .limits import ConnectionCounter, Penalties, TokenBucket, Verdict
@@ -449,6 +449,18 @@ class Realtime:
         self.settings = settings
         self.directory = directory
         self.secret = key
+        self.tokens = Tokens(
+            secret=key,
+            public_key=settings.jwt_public_key or None,
+            issuer=settings.jwt_issuer,
+            audience=settings.jwt_audience,
+            max_lifetime_s=settings.jwt_max_lifetime_s,
+        )
+        self.tokens.algorithms()  # a bad MIEN_JWT_PUBLIC_KEY fails here, at start-up
+        # each joined connection's room and token claims (revocations end sessions by them)
+        self.claims_of: dict[Connection, tuple[str, Claims]] = {}
+        self._revocation_poll: asyncio.Task[None] | None = None
+        self._ending: set[asyncio.Task[None]] = set()
         self.node = node
         self.backplane: Backplane = backplane if backplane is not None else InProcessBackplane()
         self.metrics = Metrics()
@@ -473,13 +485,17 @@ class Realtime:
     async def start(self) -> None:
         self._closing = False
         self._watchdog = asyncio.create_task(self._watch(), name="mien-send-watchdog")
+        self._revocation_poll = asyncio.create_task(
+            self._watch_revocations(), name="mien-revocations"
+        )
 
     async def stop(self) -> None:
         self._closing = True
-        if self._watchdog is not None:
-            self._watchdog.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._watchdog
+        for task in (self._watchdog, self._revocation_poll):
+            if task is not None:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
         for conn in list(self.connections):
             await conn.close(CloseCode.SERVICE_RESTART, CloseCode.SERVICE_RESTART.reason)
         for rr in list(self.rooms.values()):
@@ -514,6 +530,48 @@ class Realtime:
                     self.count_close(CloseCode.SLOW_CONSUMER)
                     conn.abort()
 
+    # -- revocations ---------------------------------------------------------------------
+
+    def revoked(self, rev: Revocation) -> int:
+        """End this node's sessions whose token ``rev`` refuses (close 4001 with the
+        reason, after an error message). -> sessions ended."""
+        reason = "token revoked" if rev.jti is not None else "token revoked (room-wide)"
+        return self.end_sessions(
+            lambda room, claims: rev.refuses(room, claims.jti, claims.issued_at),
+            CloseCode.BAD_TOKEN,
+            reason,
+        )
+
+    def end_sessions(
+        self, match: Callable[[str, Claims], bool], code: CloseCode, reason: str
+    ) -> int:
+        """Close every joined connection whose (room id, token claims) ``match``es with
+        ``code`` and ``reason``; its session leaves the room as on any close."""
+        ended = 0
+        loop = asyncio.get_running_loop()
+        for conn, (room_id, claims) in list(self.claims_of.items()):
+            if conn.closed or not match(room_id, claims):
+                continue
+            ended += 1
+            self.count_close(code)
+            task = loop.create_task(self.refuse(conn, Refusal(code, reason)))
+            self._ending.add(task)
+            task.add_done_callback(self._ending.discard)
+        return ended
+
+    async def _watch_revocations(self) -> None:
+        """Revocations made on other nodes (the store is shared): end their sessions here
+        too, within ``revocation_poll_s``. A failed look is logged and retried."""
+        cursor: int | None = None
+        while True:
+            try:
+                cursor, revs = await self.directory.revocations_since(cursor)
+                for rev in revs:
+                    self.revoked(rev)
+            except Exception as e:  # the store may be briefly unreachable
+                log.warning("revocation poll failed: %s", e)
+            await asyncio.sleep(self.settings.revocation_poll_s)
+
     # -- handshake -------------------------------------------------------------------------
 
     def origin_allowed(self, headers: dict[str, str]) -> bool:
@@ -542,7 +600,7 @@ class Realtime:
             raise Refusal(CloseCode.POLICY_VIOLATION, "origin not allowed", deny_status=403)
         if self.penalties.active(token, time.monotonic()):
             raise Refusal(CloseCode.RATE_LIMITED, "rate limited: retry later", deny_status=429)
-        claims = verify(self.secret, token, kind="join")  # TokenError: 4001/4002
+        claims = self.tokens.verify(token, kind="join")  # TokenError: 4001/4002
         self.counter.acquire(address)  # LimitExceeded: 1013
         try:
             info = await self.directory.room(claims.room)
@@ -554,6 +612,9 @@ class Realtime:
                 if a is None:
                     raise Refusal(CloseCode.UNKNOWN_AVATAR, f"unknown avatar {avatar_id[:64]}")
                 avatars.append(a)
+            why = await self.directory.token_refusal(info.id, claims.jti, claims.issued_at)
+            if why is not None:
+                raise Refusal(CloseCode.BAD_TOKEN, why)
             rr = self.rooms.get(info.id)
             if rr is not None and len(rr.room.members) >= rr.room.max_members:
                 raise Refusal(CloseCode.ROOM_FULL, f"room full ({rr.room.max_members} members)")
@@ -595,6 +656,7 @@ class Realtime:
             self._maybe_drop(rr)
             raise
         self.connections.add(conn)
+        self.claims_of[conn] = (rr.room.id, ticket.claims)
         rr.m_members.set(len(rr.room.members))
         session = Session(self, rr, conn, slots, hello.version)
         for a in ticket.avatars:
@@ -645,6 +707,7 @@ class Realtime:
         rr = session.runtime
         conn = session.conn
         self.connections.discard(conn)
+        self.claims_of.pop(conn, None)
         member = rr.room.members.get(conn)
         gone = [] if member is None else [session.avatars[s] for s in member.driven]
         rr.room.leave(conn)

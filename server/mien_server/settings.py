@@ -24,6 +24,16 @@ class Settings(BaseSettings):
     secret: str | None = None
     # When set, creating rooms and avatars needs header 'X-API-Key: <key>'
     api_key: str | None = None
+    # Join/invite tokens are JWTs (auth.py, protocol/SPEC.md "Join tokens"): HS256 with
+    # the secret above; with a public key (PEM text or a file's path) also the RS*/PS*,
+    # ES* or EdDSA tokens an application's backend signs with the matching private key
+    jwt_public_key: str | None = None
+    jwt_issuer: str = "mien"  # iss of the tokens the server mints, and that it accepts
+    jwt_audience: str = "mien"  # aud, likewise
+    # the longest a token may live (exp - iat); revocations are kept this long
+    jwt_max_lifetime_s: int = Field(default=31 * 24 * 3600, ge=60)
+    # how often each node looks for revocations made on other nodes (and ends their sessions)
+    revocation_poll_s: float = Field(default=2.0, gt=0)
     # Extra websocket Origins allowed besides the server's own (same host:port)
     allowed_origins: list[str] = Field(default_factory=list)
     public_url: str | None = None  # base URL for links; default http://host:port

@@ -38,7 +38,7 @@ from mien_protocol.messages import (
 from mien_protocol.quant import apply_delta
 from mien_server import framing
 from mien_server.auth import sign
-from mien_server.directory import AvatarInfo, RoomInfo
+from mien_server.directory import AvatarInfo, Revocation, RoomInfo
 from mien_server.framing import Opcode
 from mien_server.realtime import Realtime
 from mien_server.settings import Settings
@@ -52,6 +52,7 @@ class MemoryDirectory:
     rooms: dict[str, RoomInfo] = field(default_factory=dict)
     avatars: dict[str, AvatarInfo] = field(default_factory=dict)
     delay_s: float = 0.0
+    revocations: list[Revocation] = field(default_factory=list)
 
     async def room(self, room_id: str) -> RoomInfo | None:
         if self.delay_s:
@@ -60,6 +61,15 @@ class MemoryDirectory:
 
     async def avatar(self, avatar_id: str) -> AvatarInfo | None:
         return self.avatars.get(avatar_id)
+
+    async def token_refusal(self, room_id: str, jti: str, issued_at: float) -> str | None:
+        hit = any(r.refuses(room_id, jti, issued_at) for r in self.revocations)
+        return "token revoked" if hit else None
+
+    async def revocations_since(self, cursor: int | None) -> tuple[int, list[Revocation]]:
+        if cursor is None:
+            return len(self.revocations), []
+        return len(self.revocations), self.revocations[cursor:]
 
     def to_json(self) -> str:
         return json.dumps(

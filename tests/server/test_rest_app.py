@@ -10,11 +10,13 @@ import stat
 from typing import Any
 
 import httpx
+from alembic.script import ScriptDirectory
 from test_rest_avatars import bundle_files, refused
 
 from mien_face.expressions import default_library
 from mien_server import auth
 from mien_server.app import CLIENT_DIR
+from mien_server.store.migrate import alembic_config
 
 
 def test_healthz_and_metrics(client: httpx.Client) -> None:
@@ -99,7 +101,7 @@ def test_sqlite_is_wal_with_foreign_keys(live_server: Any) -> None:
     try:
         assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         version = con.execute("SELECT version_num FROM alembic_version").fetchone()[0]
-        assert version == "0001"
+        assert version == ScriptDirectory.from_config(alembic_config()).get_current_head()
     finally:
         con.close()
 

@@ -4,6 +4,13 @@ only those avatars whose owner tokens were presented; the websocket accepts noth
 
     room key  --POST /api/rooms/{id}/invites-->  invite token (in the link /#room=&invite=)
     room key or invite + owner tokens  --POST /api/rooms/{id}/tokens-->  join token
+    room key  --DELETE /api/rooms/{id}/tokens/{jti}-->  that token (join or invite) revoked
+    room key  --DELETE /api/rooms/{id}/tokens-->  every token of the room issued until now revoked
+
+Tokens are JWTs (auth.py); revocations are rows in the store, so they survive a restart
+and every node sees them: a revoked token is refused at join and when minting, and its
+live sessions are closed (4001) — on this node at once, on others within
+``revocation_poll_s``.
 """
 
 from __future__ import annotations
@@ -11,12 +18,13 @@ from __future__ import annotations
 import time
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Path, Query, Request
 
 from mien_server import auth
 from mien_server.api_models import (
     Invite,
     JoinToken,
+    Revoked,
     Room,
     RoomCreated,
     RoomIn,
@@ -30,6 +38,7 @@ from mien_server.store import RoomRecord
 router = APIRouter(prefix="/api/rooms", tags=["rooms"])
 
 INVITE_TTL_S = 7 * 24 * 3600
+JTI = r"^[A-Za-z0-9._~-]{1,64}$"
 
 
 def invite_link(services: Services, room_id: str, token: str) -> str:
@@ -38,11 +47,13 @@ def invite_link(services: Services, room_id: str, token: str) -> str:
 
 def make_invite(services: Services, room_id: str, now: float | None = None) -> Invite:
     now = time.time() if now is None else now
-    token = auth.sign(services.secret, "invite", room_id, ttl_s=INVITE_TTL_S, now=now)
+    jti = auth.new_jti()
+    token = services.tokens.sign("invite", room_id, ttl_s=INVITE_TTL_S, now=now, jti=jti)
     return Invite(
         invite_token=token,
         invite_url=invite_link(services, room_id, token),
         expires=int(now + INVITE_TTL_S),
+        jti=jti,
     )
 
 
@@ -134,13 +145,16 @@ async def create_join_token(
         await _check_room_key(store, room_id, room_key)
     elif body.invite:
         try:
-            claims = auth.verify(services.secret, body.invite, kind="invite")
+            claims = services.tokens.verify(body.invite, kind="invite")
         except TokenError as e:
             raise Forbidden(f"invite: {e}", code=f"invite_{e.code}") from None
         if claims.room != room_id:
             raise Forbidden(
                 f"the invite is for room {claims.room!r}, not {room_id!r}", code="invite_wrong_room"
             )
+        why = await store.token_refusal(room_id, claims.jti, claims.issued_at)
+        if why is not None:
+            raise Forbidden(f"invite: {why}", code="invite_revoked")
     else:
         raise Unauthorized(
             "this needs the room key (header 'X-Room-Key') or an invite token (body 'invite')",
@@ -158,5 +172,44 @@ async def create_join_token(
     cap = services.settings.join_token_ttl_s
     ttl = min(body.ttl_s or cap, cap)
     now = time.time()
-    token = auth.sign(services.secret, "join", room_id, ids, ttl_s=ttl, now=now)
-    return JoinToken(token=token, room=room_id, avatars=ids, expires=int(now + ttl))
+    jti = auth.new_jti()
+    token = services.tokens.sign("join", room_id, ids, ttl_s=ttl, now=now, jti=jti)
+    return JoinToken(token=token, room=room_id, avatars=ids, expires=int(now + ttl), jti=jti)
+
+
+@router.delete(
+    "/{room_id}/tokens/{jti}",
+    response_model=Revoked,
+    responses=error_responses(401, 403, 404, 422),
+    summary="Revoke one join or invite token of the room (by its jti)",
+)
+async def revoke_token(
+    room_id: RoomId,
+    jti: Annotated[str, Path(pattern=JTI, description="the token's jti claim")],
+    services: ServicesDep,
+    request: Request,
+    room_key: RoomKey = None,
+) -> Revoked:
+    await _check_room_key(services.store, room_id, room_key)
+    rev = await services.store.revoke_token(
+        room_id, jti, keep_s=services.settings.jwt_max_lifetime_s
+    )
+    closed = request.app.state.realtime.revoked(rev)
+    return Revoked(room=room_id, jti=jti, not_before=None, sessions_closed=closed)
+
+
+@router.delete(
+    "/{room_id}/tokens",
+    response_model=Revoked,
+    responses=error_responses(401, 403, 404, 422),
+    summary="Revoke every join and invite token of the room issued until now",
+)
+async def revoke_room_tokens(
+    room_id: RoomId, services: ServicesDep, request: Request, room_key: RoomKey = None
+) -> Revoked:
+    await _check_room_key(services.store, room_id, room_key)
+    rev = await services.store.revoke_room_tokens(
+        room_id, keep_s=services.settings.jwt_max_lifetime_s
+    )
+    closed = request.app.state.realtime.revoked(rev)
+    return Revoked(room=room_id, jti=None, not_before=rev.not_before, sessions_closed=closed)

@@ -14,6 +14,7 @@ import contextlib
 import hashlib
 import json
 import secrets
+import time
 from collections.abc import AsyncIterator, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -34,10 +35,17 @@ from sqlalchemy.ext.asyncio import (
 from mien_face.expressions import ExpressionLibrary, default_library
 from mien_protocol import safejson
 from mien_server import auth
-from mien_server.directory import AvatarInfo, RoomInfo
+from mien_server.directory import AvatarInfo, Revocation, RoomInfo
 from mien_server.errors import Conflict
 from mien_server.store import migrate
-from mien_server.store.tables import AvatarFileRow, AvatarRow, BlobRow, ExpressionRow, RoomRow
+from mien_server.store.tables import (
+    AvatarFileRow,
+    AvatarRow,
+    BlobRow,
+    ExpressionRow,
+    RoomRow,
+    TokenRevocationRow,
+)
 
 _UPSERT: dict[str, Any] = {"sqlite": sqlite.insert, "postgresql": postgresql.insert}
 #: A stored avatar's JSON columns nest a few levels (uvset.json's steps are the deepest).
@@ -179,6 +187,7 @@ class Store:
                 ("avatar_files", AvatarFileRow),
                 ("rooms", RoomRow),
                 ("expressions", ExpressionRow),
+                ("token_revocations", TokenRevocationRow),
             ):
                 out[name] = int(
                     (await s.execute(select(func.count()).select_from(table))).scalar_one()
@@ -463,6 +472,100 @@ class Store:
         return RoomInfo(
             id=rec.id, name=rec.name, max_members=rec.max_members, library_version=lib.version
         )
+
+    # -- token revocations -------------------------------------------------------------
+
+    async def revoke_token(
+        self, room_id: str, jti: str, *, keep_s: float, now: float | None = None
+    ) -> Revocation:
+        """Revoke one token of ``room_id`` by its jti (idempotent: revoking it again
+        returns the first revocation). Kept ``keep_s`` seconds (the longest a token lives)."""
+        t = time.time() if now is None else now
+        async with self._write() as s:
+            await self._drop_expired_revocations(s, t)
+            row = (
+                await s.execute(
+                    select(TokenRevocationRow).where(
+                        TokenRevocationRow.room_id == room_id, TokenRevocationRow.jti == jti
+                    )
+                )
+            ).scalar_one_or_none()
+            if row is None:
+                row = TokenRevocationRow(
+                    room_id=room_id,
+                    jti=jti,
+                    not_before=None,
+                    created=datetime.fromtimestamp(t, UTC),
+                    expires=datetime.fromtimestamp(t + keep_s, UTC),
+                )
+                s.add(row)
+                await s.flush()
+            return Revocation(row.id, row.room_id, row.jti, row.not_before)
+
+    async def revoke_room_tokens(
+        self, room_id: str, *, keep_s: float, now: float | None = None
+    ) -> Revocation:
+        """Revoke every token of ``room_id`` issued before now (their iat < now)."""
+        t = time.time() if now is None else now
+        async with self._write() as s:
+            await self._drop_expired_revocations(s, t)
+            row = TokenRevocationRow(
+                room_id=room_id,
+                jti=None,
+                not_before=t,
+                created=datetime.fromtimestamp(t, UTC),
+                expires=datetime.fromtimestamp(t + keep_s, UTC),
+            )
+            s.add(row)
+            await s.flush()
+            return Revocation(row.id, row.room_id, None, t)
+
+    @staticmethod
+    async def _drop_expired_revocations(s: AsyncSession, t: float) -> None:
+        await s.execute(
+            delete(TokenRevocationRow).where(
+                TokenRevocationRow.expires < datetime.fromtimestamp(t, UTC)
+            )
+        )
+
+    async def token_refusal(self, room_id: str, jti: str, issued_at: float) -> str | None:
+        """Directory contract: why a token (its room, jti, iat) is revoked, or None."""
+        async with self._read() as s:
+            rows = (
+                await s.execute(
+                    select(TokenRevocationRow.jti, TokenRevocationRow.not_before).where(
+                        TokenRevocationRow.room_id == room_id,
+                        (TokenRevocationRow.jti == jti)
+                        | (
+                            TokenRevocationRow.jti.is_(None)
+                            & (TokenRevocationRow.not_before > issued_at)
+                        ),
+                    )
+                )
+            ).all()
+        if not rows:
+            return None
+        if any(r.jti == jti for r in rows):
+            return "token revoked"
+        return "token revoked (all the room's tokens issued before a time were)"
+
+    async def revocations_since(self, cursor: int | None) -> tuple[int, list[Revocation]]:
+        """Directory contract: the revocations made after ``cursor`` (None: none, just
+        the cursor to start from) and the new cursor."""
+        async with self._read() as s:
+            if cursor is None:
+                last = (await s.execute(select(func.max(TokenRevocationRow.id)))).scalar_one()
+                return int(last or 0), []
+            rows = (
+                await s.execute(
+                    select(TokenRevocationRow)
+                    .where(TokenRevocationRow.id > cursor)
+                    .order_by(TokenRevocationRow.id)
+                    .limit(1000)
+                )
+            ).scalars()
+            out = [Revocation(r.id, r.room_id, r.jti, r.not_before) for r in rows]
+        return (out[-1].id if out else cursor), out
 
     # -- expressions -----------------------------------------------------------------
 

@@ -18,6 +18,7 @@ from sqlalchemy import (
     Integer,
     LargeBinary,
     String,
+    UniqueConstraint,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
@@ -78,3 +79,20 @@ class ExpressionRow(Base):
     swell: Mapped[float] = mapped_column(Float)
     wrinkle: Mapped[float] = mapped_column(Float)
     created: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+
+
+class TokenRevocationRow(Base):
+    """A revoked token (``jti`` set) or a room-wide revocation of every token issued
+    before ``not_before`` (``jti`` null). ``id`` orders them, so every node can ask for
+    the ones made since it last looked; a row is dropped after ``expires`` (by then no
+    token it can refuse is still alive: tokens live at most jwt_max_lifetime_s)."""
+
+    __tablename__ = "token_revocations"
+    __table_args__ = (UniqueConstraint("room_id", "jti", name="uq_token_revocations_room_jti"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    room_id: Mapped[str] = mapped_column(String(32), index=True)
+    jti: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    not_before: Mapped[float | None] = mapped_column(Float, nullable=True)
+    created: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    expires: Mapped[datetime] = mapped_column(DateTime(timezone=True), index=True)
