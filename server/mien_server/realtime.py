@@ -14,11 +14,13 @@ more avatars each: delivered updates per second hold up, and no avatar falls fur
 behind than one frame. One flush = one encoding whose bytes, framed once, are written to
 every member whose socket can take it now; a member that cannot is skipped and later gets
 a Snapshot (latest state wins). When the loop runs late (the node is overloaded), the room
-stretches its frame gap (up to two ticks): fewer, fuller frames carry the same state with
-fewer writes. Slow receivers do not stretch it: they are skipped, never waited for. Big
-rooms send fewer frames by design: members x frames a second stays within
-``max_room_writes_per_s`` (but at least ``tick_hz`` frames a second), since a write per
-member per frame, on both ends, is what a big room's cost is made of."""
+stretches its frame gap (up to one tick): fewer, fuller frames carry the same state with
+fewer writes. Frames keep to a grid (each due a gap after the previous one was due), so one
+late frame does not push back the ones after it. Slow receivers do not stretch the gap:
+they are skipped, never waited for. Big rooms send fewer frames by design: members x frames
+a second stays within ``max_room_writes_per_s`` (but at least ``tick_hz`` frames a
+second), since a write per member per frame, on both ends, is what a big room's cost is
+made of."""
 
 from __future__ import annotations
 
@@ -161,12 +163,14 @@ class RoomRuntime:
         self.fastest = self.min_gap = self.gap = 1.0 / s.max_frame_hz
         self.tick = 1.0 / s.tick_hz
         self.max_writes = max(1.0, s.max_room_writes_per_s)
-        # an overloaded loop stretches the gap between frames, to two ticks at most
-        self.max_gap = max(self.min_gap, 2.0 / s.tick_hz)
+        # an overloaded loop stretches the gap between frames, to one tick at most: members
+        # sample at tick_hz, so a room sending fewer frames than that is frames missing
+        # (two ticks gave 20 frames a second at N = 1000, docs/PERFORMANCE.md)
+        self.max_gap = max(self.min_gap, self.tick)
         self.loop = asyncio.get_running_loop()
         self.dirty = asyncio.Event()
         self.first_change: float | None = None
-        self.last_flush = -1e9
+        self.last_flush = self.last_due = -1e9
         # hot counters as plain ints, added to the Prometheus series at scrape time
         self.n_in = self.n_out = self.n_coalesced = self.n_dropped = self.n_skipped = 0
         self.n_frames = 0
@@ -213,13 +217,19 @@ class RoomRuntime:
             first = self.first_change
             if first is None:
                 first = self.first_change = loop.time()
-            due = max(first + self.delay, self.last_flush + self.gap)
+            # Frames keep to a grid: the next is due a gap after the previous one was due,
+            # not after it ran, so a frame the loop ran late does not push back every later
+            # one (a few ms late on each made a 30 Hz room send ~23 frames a second); never
+            # closer than 1 / max_frame_hz to the previous frame.
+            due = max(first + self.delay, self.last_due + self.gap, self.last_flush + self.fastest)
             wait = due - loop.time()
             if wait > 0:
                 await asyncio.sleep(wait)
+            late = loop.time() - due
+            # a frame more than a gap late starts the grid afresh (no burst to catch up)
+            self.last_due = due if late < self.gap else due + late
             # the loop ran late (the node is overloaded): stretch the gap, so frames get
             # fewer and fuller (the same state in fewer writes); shrink it back when not
-            late = loop.time() - due
             if late > self.gap / 2:
                 self.gap = min(self.max_gap, self.gap * 1.25)
             elif self.gap > self.min_gap:

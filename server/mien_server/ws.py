@@ -60,7 +60,8 @@ SEND_BUFFER_BYTES = 64 * 1024  # SO_SNDBUF per websocket (the kernel doubles it)
 # in one go by uvicorn, blocking the loop) stays a few milliseconds of work
 RECEIVE_BUFFER_BYTES = 8 * 1024
 AFTER_CLOSE_BYTES = 16 * 1024  # what a peer may still send after our close frame
-# Read probes: a websocket Ping (payload PROBE_TAG + u16) written after a frame, at most one
+# Read probes: a websocket Ping (payload PROBE_TAG + u16) written after a frame (in the
+# frame's own transport.write, so the probe costs no system call of its own), at most one
 # outstanding per member, once PROBE_BYTES have gone out since the last one and at most
 # every probe interval. Every websocket client answers a Ping in stream order when it
 # reads it, so the Pong says the member has read everything written before it. A member
@@ -153,20 +154,21 @@ class Connection:
         sent = self.probe_sent
         return sent is not None and time.monotonic() - sent > self.min_rtt + self.lag_limit
 
-    def _probe(self, n: int) -> None:
-        """After ``n`` bytes written: send a read probe if one is due."""
+    def _due_probe(self, n: int) -> bytes:
+        """After ``n`` more bytes: the read probe (a Ping) to write with them when one is
+        due, else b"". The caller writes it in the same ``transport.write`` as the frame
+        it follows: one ``send()`` for both, not two."""
         self.unprobed += n
-        if self.probe_sent is None:
-            now = time.monotonic()
-            since = now - self.probe_at
-            if self.transport is not None and (
-                (self.unprobed >= PROBE_BYTES and since >= self.probe_every)
-                or since >= PROBE_IDLE_S
-            ):
-                self.probe_n = (self.probe_n + 1) & 0xFFFF
-                self.transport.write(framing.ping(PROBE_TAG + self.probe_n.to_bytes(2, "little")))
-                self.probe_sent = self.probe_at = now
-                self.unprobed = 0
+        if self.probe_sent is not None or self.transport is None:
+            return b""
+        now = time.monotonic()
+        since = now - self.probe_at
+        if (self.unprobed >= PROBE_BYTES and since >= self.probe_every) or since >= PROBE_IDLE_S:
+            self.probe_n = (self.probe_n + 1) & 0xFFFF
+            self.probe_sent = self.probe_at = now
+            self.unprobed = 0
+            return framing.ping(PROBE_TAG + self.probe_n.to_bytes(2, "little"))
+        return b""
 
     def _answered(self, n: int) -> None:
         if n == self.probe_n and self.probe_sent is not None:
@@ -192,13 +194,18 @@ class Connection:
             task.add_done_callback(self._done)
             return sum(len(p) for p in payloads)
         n = 0
+        out: list[bytes] = []
         for p in payloads:
             if self.closed or t.is_closing() or proto.close_sent:
                 self.closed = True
                 break
-            t.write(frame(p))
+            out.append(frame(p))
             n += len(p)
-        self._probe(n)
+        if out:  # the messages and a due probe in one write (one send() for all)
+            probe = self._due_probe(n)
+            if probe:
+                out.append(probe)
+            t.write(out[0] if len(out) == 1 else b"".join(out))
         return n
 
     async def send_wait(self, payloads: list[Payload]) -> int:
@@ -212,11 +219,12 @@ class Connection:
         writable)."""
         t = self.transport
         assert t is not None
-        t.write(framed)
         if self.probe_sent is None:
-            self._probe(len(framed))
-        else:  # a probe is out: no other can be due, just count (``_probe`` inlined)
+            probe = self._due_probe(len(framed))
+            t.write(framed + probe if probe else framed)
+        else:  # a probe is out: no other can be due, just count (``_due_probe`` inlined)
             self.unprobed += len(framed)
+            t.write(framed)
 
     def _done(self, task: asyncio.Task[int]) -> None:
         self._busy = False
