@@ -23,7 +23,9 @@ import httpx
 import numpy as np
 import pytest
 
-CHROMIUM = "/usr/bin/chromium"
+# Debian's package `chromium`; MIEN_CHROMIUM names another binary
+CHROMIUM = os.environ.get("MIEN_CHROMIUM") or "/usr/bin/chromium"
+CHROMIUM_MISSING = f"{CHROMIUM} is missing"  # every skip for want of it says this
 CHROMIUM_ARGS = [
     "--no-sandbox",
     "--use-angle=swiftshader",
