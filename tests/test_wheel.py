@@ -194,3 +194,109 @@ def test_mien_serve_from_the_wheel_serves_the_page_and_its_modules(
     finally:
         proc.terminate()
         proc.wait(timeout=20)
+
+
+def test_the_images_install_steps_and_entrypoint_run_the_same_in_a_fresh_venv(
+    venv: Path, tmp_path: Path
+) -> None:
+    """docker/Dockerfile without a Docker daemon: its final stage is a slim Python 3.11
+    that installs the wheel (with the extras named there) and runs as a non-root user; its
+    ENV, WORKDIR, ENTRYPOINT + CMD (``mien serve``), HEALTHCHECK command and STOPSIGNAL run
+    here against this wheel's venv, with the image's paths mapped into a temporary folder
+    (/opt/mien/node_modules: the checkout's ``npm ci`` tree, made from the lock file the
+    vendor stage installs) and the host 127.0.0.1 instead of 0.0.0.0."""
+    import importlib.metadata
+    import signal
+
+    from dockerfile import read
+
+    *_, final = read(ROOT / "docker" / "Dockerfile")
+    assert re.fullmatch(r"python:3\.11-slim(-\w+)?", final.base), final.base
+    user = final.last("USER")
+    assert user not in ("root", "0"), user
+    kinds = [ins for ins, _ in final.steps]
+    assert max(i for i, k in enumerate(kinds) if k == "RUN") < kinds.index("USER")
+    (install,) = [r for r in final.all("RUN") if "pip install" in r]
+    m = re.search(r"mien-\*\.whl\)\[([\w,]+)\]", install)
+    assert m, install
+    extras = set(m.group(1).split(","))
+    # every requirement of those extras is importable in the venv (the image's pip
+    # install resolves the same set from PyPI)
+    needed = [
+        r.split(";")[0].split(">")[0].split("=")[0].split("[")[0].strip()
+        for r in importlib.metadata.requires("mien") or []
+        if any(f'extra == "{e}"' in r for e in extras)
+    ]
+    assert needed, extras
+    for name in needed:
+        importlib.metadata.version(name)
+
+    paths = {"/data": str(tmp_path / "data"), "/opt/mien": str(ROOT)}
+
+    def mapped(value: str) -> str:
+        for image_path, here in paths.items():
+            if value == image_path or value.startswith(image_path + "/"):
+                return here + value[len(image_path) :]
+        return value
+
+    image_env = {k: mapped(v) for k, v in final.env().items()}
+    assert image_env["MIEN_HOST"] == "0.0.0.0" and image_env["MIEN_PORT"] == "8000"
+    vendored = Path(image_env["MIEN_NODE_MODULES"]) / "@vladmandic" / "human" / "dist"
+    if not vendored.is_dir():
+        pytest.fail(f"{vendored} is missing: run `npm ci` (make does it)")
+    port = free_port()
+    env = {**clean_env(), **image_env, "MIEN_HOST": "127.0.0.1", "MIEN_PORT": str(port)}
+    env["PATH"] = f"{venv / 'bin'}:{env.get('PATH', '')}"
+    workdir = Path(mapped(final.last("WORKDIR")))
+    workdir.mkdir(parents=True)
+    command = final.exec_form("ENTRYPOINT") + final.exec_form("CMD")
+    assert command == ["mien", "serve"]
+    health = final.exec_form("HEALTHCHECK")
+    assert "/healthz" in health[-1]
+    assert final.last("STOPSIGNAL") == "SIGTERM"
+
+    # compose's migrate service: the same entrypoint with `migrate`
+    migrated = subprocess.run(
+        [str(venv / "bin" / command[0]), "migrate"],
+        cwd=workdir,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert migrated.returncode == 0, migrated.stderr
+    assert "is at revision" in migrated.stdout
+
+    log = tmp_path / "serve.log"
+    with log.open("w") as out:
+        proc = subprocess.Popen(
+            [str(venv / "bin" / command[0]), *command[1:]],
+            cwd=workdir,
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        start_period = float(final.healthcheck_options()["start-period"].removesuffix("s"))
+        deadline = time.monotonic() + start_period + 60
+        while True:  # the HEALTHCHECK command, as Docker runs it
+            assert proc.poll() is None, log.read_text()
+            check = subprocess.run(health, env=env, capture_output=True, timeout=30)
+            if check.returncode == 0:
+                break
+            assert time.monotonic() < deadline, (check.stderr, log.read_text())
+            time.sleep(0.5)
+        base = f"http://127.0.0.1:{port}"
+        assert httpx.get(base + "/readyz", timeout=5).json()["ready"] is True
+        page = httpx.get(base + "/", timeout=5)
+        assert page.status_code == 200 and "<script" in page.text
+        tracker = httpx.get(base + "/vendor/human/dist/human.esm.js", timeout=5)
+        assert tracker.status_code == 200
+        assert tracker.content == (vendored / "human.esm.js").read_bytes()
+        assert (tmp_path / "data" / "secret").is_file(), "the secret lives in the volume"
+        proc.send_signal(getattr(signal, final.last("STOPSIGNAL")))
+        assert proc.wait(timeout=15) == 0, log.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)

@@ -154,6 +154,42 @@ def serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def migrate(args: argparse.Namespace) -> int:
+    """``mien migrate``: bring the store's schema to the newest revision, then exit (what
+    ``mien serve`` does at every start; run it once before starting several nodes on one
+    database, as docker/compose.yaml's ``migrate`` service does)."""
+    from alembic.script import ScriptDirectory
+    from sqlalchemy.engine import make_url
+
+    from mien_server.store import Store
+    from mien_server.store.migrate import alembic_config
+
+    settings = Settings(**({"data_dir": args.data} if args.data is not None else {}))
+    url = settings.db_url()
+    try:
+        shown = make_url(url).render_as_string(hide_password=True)
+    except Exception:
+        print("mien migrate: MIEN_DATABASE_URL is not a database URL", file=sys.stderr)
+        return 2
+
+    async def run() -> None:
+        store = Store(url)
+        try:
+            await store.open()
+        finally:
+            await store.close()
+
+    logging.basicConfig(level=logging.WARNING)
+    try:
+        asyncio.run(run())
+    except Exception as e:  # unreachable database, bad credentials, a failed migration
+        print(f"mien migrate: cannot migrate {shown}: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    head = ScriptDirectory.from_config(alembic_config()).get_current_head()
+    print(f"mien migrate: {shown} is at revision {head}")
+    return 0
+
+
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "serve",
@@ -174,3 +210,11 @@ def register(subparsers: Any) -> None:
         "docs/PERFORMANCE.md)",
     )
     p.set_defaults(func=serve)
+    m = subparsers.add_parser(
+        "migrate",
+        help="bring the database's schema to the newest revision and exit",
+        description="Migrate the store (MIEN_DATABASE_URL, else SQLite in the data "
+        "folder) to the newest schema revision and exit; mien serve does the same at start.",
+    )
+    m.add_argument("--data", type=Path, default=None, help="data folder for SQLite (default ./var)")
+    m.set_defaults(func=migrate)
