@@ -7,7 +7,8 @@ than a filter: a filter on a logger misses records propagated from its children,
 handler added later (a test's capture, an operator's file handler) would have none.
 
 What is redacted (case-insensitive): the value of any query or form parameter whose name
-contains ``token`` or ``secret``, or is ``key``/``api_key``/``apikey``/``sig``; the
+contains ``token``, ``secret``, ``password`` or ``invite``, or is ``key``, ``sig`` or
+``signature`` or ends in ``_key``/``-key`` (``room_key``, ``api-key``; not ``monkey``); the
 websocket subprotocol ``mien.token.<token>``; ``Bearer <token>``; and anything shaped like a
 JWT (``eyJ...``.``...``.``...``). The value becomes ``[redacted]``; the rest of the line
 (the path, the status) stays as it was."""
@@ -23,8 +24,9 @@ from typing import Any
 REDACTED = "[redacted]"
 
 _PARAM = re.compile(
-    r"(?P<name>(?<![A-Za-z0-9_.-])(?:[A-Za-z0-9_.-]*(?:token|secret)[A-Za-z0-9_.-]*"
-    r"|key|api_key|api-key|apikey|sig)=)(?P<value>[^&\s\"'#;,]+)",
+    r"(?P<name>(?<![A-Za-z0-9_.-])(?:[A-Za-z0-9_.-]*(?:token|secret|passw(?:or)?d|invite)"
+    r"[A-Za-z0-9_.-]*|(?:[A-Za-z0-9_.-]*[_.-])?(?:key|apikey|sig|signature))=)"
+    r"(?P<value>[^&\s\"'#;,]+)",
     re.IGNORECASE,
 )
 _SUBPROTOCOL = re.compile(r"(mien\.token\.)[^\s,\"';]+", re.IGNORECASE)

@@ -162,6 +162,10 @@ def test_every_log_record_is_redacted(caplog: pytest.LogCaptureFixture) -> None:
             "Sec-WebSocket-Protocol: mien, mien.token.abc",
             "Sec-WebSocket-Protocol: mien, mien.token.[redacted]",
         ),
+        (
+            "/r?room_key=k1&X-Api-Key=k2&invite=i&password=p",
+            "/r?room_key=[redacted]&X-Api-Key=[redacted]&invite=[redacted]&password=[redacted]",
+        ),
         ("/api/rooms?monkey=1&keyboard=2", "/api/rooms?monkey=1&keyboard=2"),  # not keys
         ("GET /healthz HTTP/1.1 200", "GET /healthz HTTP/1.1 200"),
     ],
