@@ -196,7 +196,7 @@ def spawn_server(
     if cpus is not None:  # before it starts any thread: they inherit it
         os.sched_setaffinity(proc.pid, cpus)
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90  # its imports take long on a busy machine
         while True:
             if proc.poll() is not None:
                 raise LoadTestError(
@@ -206,7 +206,7 @@ def spawn_server(
             with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.2):
                 break
             if time.monotonic() > deadline:
-                raise LoadTestError("mien serve did not start within 30 s")
+                raise LoadTestError("mien serve did not start within 90 s")
             time.sleep(0.1)
         yield port, proc.pid
     finally:

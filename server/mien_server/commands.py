@@ -10,6 +10,7 @@ import argparse
 import asyncio
 import errno
 import gc
+import importlib.util
 import logging
 import signal
 import socket
@@ -149,6 +150,9 @@ def serve(args: argparse.Namespace) -> int:
     logging.getLogger("alembic.runtime.plugins").setLevel(logging.WARNING)
     config = uvicorn_config(settings)
     if args.loop == "uvloop":  # measured: docs/PERFORMANCE.md
+        if importlib.util.find_spec("uvloop") is None:
+            print("mien serve: --loop uvloop needs uvloop (pip install uvloop)", file=sys.stderr)
+            return 2
         config.loop = "uvloop"
     MienServer(config).run()
     return 0

@@ -6,6 +6,7 @@ gives the servers back their CPUs afterwards."""
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import os
 import secrets
@@ -16,6 +17,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import pytest
 
 from mien_loadtest.errors import LoadTestError
@@ -31,7 +33,7 @@ def _free_port() -> int:
 
 
 @contextlib.contextmanager
-def mien_serve(data: Path) -> Iterator[tuple[str, int]]:
+def mien_serve(data: Path, *extra: str) -> Iterator[tuple[str, int]]:
     """A plain ``mien serve`` on a free port; yields (URL, pid)."""
     port = _free_port()
     env = dict(
@@ -42,15 +44,15 @@ def mien_serve(data: Path) -> Iterator[tuple[str, int]]:
     )
     data.mkdir()
     log = open(data / "server.log", "w")  # noqa: SIM115 - closed below
-    cmd = [*MIEN, "serve", "--port", str(port), "--data", str(data)]
+    cmd = [*MIEN, "serve", "--port", str(port), "--data", str(data), *extra]
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90  # imports take long on a busy machine
         while True:
             assert proc.poll() is None, (data / "server.log").read_text()[-2000:]
             with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.2):
                 break
-            assert time.monotonic() < deadline, "mien serve did not start in 30 s"
+            assert time.monotonic() < deadline, "mien serve did not start in 90 s"
             time.sleep(0.1)
         yield f"http://127.0.0.1:{port}", proc.pid
     finally:
@@ -94,6 +96,22 @@ def test_two_servers_one_room_each_pinned(tmp_path: Path) -> None:
     )
     assert doc["cpus"] == {"server": every[:1], "bots": every[1:]}
     assert "node 1 " + url_b in proc.stdout and "CPU: server" in proc.stdout
+
+
+def _maps(pid: int) -> str:
+    return Path(f"/proc/{pid}/maps").read_text()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("uvloop") is None, reason="uvloop is optional")
+def test_mien_serve_loop_uvloop_runs_on_uvloop_and_asyncio_stays_the_default(
+    tmp_path: Path,
+) -> None:
+    with mien_serve(tmp_path / "u", "--loop", "uvloop") as (url, pid):
+        assert httpx.get(url + "/healthz", timeout=10).status_code == 200
+        assert "/uvloop/loop" in _maps(pid)  # its extension module is loaded
+    with mien_serve(tmp_path / "a") as (url, pid):
+        assert httpx.get(url + "/healthz", timeout=10).status_code == 200
+        assert "/uvloop/loop" not in _maps(pid)
 
 
 def test_bad_server_lists_and_cpu_sets_are_refused() -> None:
