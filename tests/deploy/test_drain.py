@@ -96,6 +96,7 @@ async def test_sigterm_drains_readyz_503_joins_refused_members_1012_exit_0(
                 await m.close()
         took = await wait_exit(node, sent, DRAIN_S)
         ws.transport.abort()
+        print(f"\nSIGTERM -> 1012 at {closed_after:.2f} s (delay {DELAY_S} s), exit {took:.2f} s")
         assert node.proc.returncode == 0, node.text()
         # well inside the grace: nothing waits on the deaf member's side of the close
         assert took < DELAY_S + 2.0, f"exited {took:.2f} s after SIGTERM; grace {DRAIN_S}"

@@ -1,7 +1,8 @@
 """Three ``mien serve`` nodes behind haproxy, configured by docker/haproxy.cfg (the file
 the compose ``cluster`` profile runs), all on free ports: websocket joins through haproxy
-are spread over the nodes (leastconn); SIGTERM on one node makes its /readyz 503, and
-haproxy's check takes it out (L7 status 503) while it is still running; its members get
+are spread over the nodes (leastconn); SIGTERM on one node makes its /readyz 503, joins
+fired at that moment never land on it (haproxy retries a 503 elsewhere), haproxy's check
+takes it out (L7 status 503) while it is still running; its members get
 1012, rejoin through haproxy on the other nodes, and resync there (Roster and Snapshot,
 seen by the members already there, and their state changes flow); the node exits 0 in
 its grace. Without Redis (MIEN_REDIS_URL) each node holds its own copy of the room, so a
@@ -16,17 +17,31 @@ from typing import Any
 
 import pytest
 from deploy_helpers import seed, start_haproxy, start_node, ws_connections
+from websockets.asyncio.client import ClientConnection, connect
+from websockets.typing import Subprotocol
 
 from mien_client.client import RoomClient
 from mien_client.rest import Api
+from mien_protocol.codec import PROTOCOL_VERSION, decode_control, encode_control
 from mien_protocol.errors import CloseCode
-from mien_protocol.messages import Fields
+from mien_protocol.messages import Fields, Hello, Roster
 
 pytestmark = pytest.mark.slow
 
 DRAIN_S = 5.0
 DELAY_S = 3.0  # readyz 503 this long before the sockets close: the check sees it first
 MEMBERS = 6
+VIEWERS = 8
+
+
+async def view(ws_url: str, token: str) -> ClientConnection:
+    """A viewer joined (its Roster read) through the balancer."""
+    ws = await connect(
+        f"{ws_url}/ws", subprotocols=[Subprotocol("mien"), Subprotocol(f"mien.token.{token}")]
+    )
+    await ws.send(encode_control(Hello(PROTOCOL_VERSION, token, ())))
+    assert isinstance(decode_control(str(await ws.recv())), Roster)
+    return ws
 
 
 async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_rejoin(
@@ -50,7 +65,22 @@ async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_r
             spread = [ws_connections(n) for n in nodes]
             assert spread == [2, 2, 2], f"leastconn spread the joins as {spread}"
 
+            viewer_tokens = [
+                await api.join_token(seeded.access.room_id, key=seeded.access.key)
+                for _ in range(VIEWERS)
+            ]
             sent = nodes[0].sigterm()
+            while (await asyncio.to_thread(nodes[0].readyz))[0] != 503:
+                assert time.monotonic() - sent < 5, nodes[0].text()
+                await asyncio.sleep(0.01)
+            # joins fired now, while haproxy may still count node 1 as UP: one that reaches
+            # it gets 503 and is retried on another node (retry-on 503 + redispatch)
+            up_at_fire = lb.servers()["mien1"]["status"]
+            viewers = await asyncio.gather(*(view(api.ws_url, t) for t in viewer_tokens))
+            assert ws_connections(nodes[0]) == 2, "a join landed on the draining node"
+            redispatched = int(lb.servers()["mien1"]["wredis"])
+            for ws in viewers:
+                await ws.close()
             took = await asyncio.to_thread(lb.wait_status, {"mien1": "DOWN"}, 5.0)
             row = lb.servers()["mien1"]
             assert nodes[0].proc.poll() is None, "taken out by the check, not by the exit"
@@ -75,8 +105,14 @@ async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_r
                 assert time.monotonic() - sent < DRAIN_S + 2, nodes[0].text()
                 await asyncio.sleep(0.05)
             assert nodes[0].proc.returncode == 0, nodes[0].text()
-            assert time.monotonic() - sent < DRAIN_S
+            exited = time.monotonic() - sent
+            assert exited < DRAIN_S
             assert [ws_connections(n) for n in nodes[1:]] in ([3, 3], [4, 2], [2, 4])
+            print(
+                f"\nSIGTERM -> haproxy DOWN {took:.2f} s, members rejoined {rejoined:.2f} s, "
+                f"exit {exited:.2f} s (drain delay {DELAY_S} s); {VIEWERS} joins fired with "
+                f"node 1 {up_at_fire}: {redispatched} reached it and were redispatched"
+            )
 
             # resynced where they landed: each mover is in the roster of the members on
             # its new node, and its state reaches them
