@@ -30,7 +30,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs, urlsplit
 
 from fastapi import APIRouter
@@ -71,6 +71,9 @@ from .metrics import Metrics
 from .room import Flush, Room
 from .settings import Settings
 from .ws import PROTOCOL_KEY, REFUSAL, Connection
+
+if TYPE_CHECKING:
+    from .cluster import ClusterRoom, Node
 
 __all__ = ["Realtime", "Refusal", "WsEndpoint"]
 
@@ -189,6 +192,8 @@ class RoomRuntime:
         self.latency_sent: dict[int, int] = {}
         self.latency_told: set[Connection] = set()
         self.unsubscribe = rt.backplane.subscribe(rt.node, info.id, self.on_remote)
+        # the room's share of the cluster (MIEN_REDIS_URL; cluster.py), None on one node
+        self.link: ClusterRoom | None = None if rt.cluster is None else rt.cluster.attach(self)
         self.task = asyncio.create_task(self.run(), name=f"mien-room-{info.id}")
 
     def sync_metrics(self) -> None:
@@ -210,10 +215,23 @@ class RoomRuntime:
             self.first_change = self.loop.time()
             self.dirty.set()
 
+    def changed_at(self, t: float) -> None:
+        """A change made at ``t`` (on another node: it waited there already)."""
+        if self.first_change is None or t < self.first_change:
+            self.first_change = t
+            self.dirty.set()
+
     async def run(self) -> None:
         loop = self.loop
         while True:
             await self.dirty.wait()
+            link = self.link
+            if link is not None:
+                if not link.owner:  # a follower: its changes go to the owner
+                    await link.follower_step()
+                    continue
+                if link.busy():  # the last publish is not out: no backlog behind it
+                    await link.wait_sent()
             first = self.first_change
             if first is None:
                 first = self.first_change = loop.time()
@@ -273,7 +291,8 @@ class RoomRuntime:
         sent = skipped = 0
         route = room.route  # the room decides, for this pass and for catch_up alike
         for conn, member in list(room.members.items()):
-            assert isinstance(conn, Connection)
+            if not isinstance(conn, Connection):  # on another node: deliver_remote
+                continue
             payloads = route(member, flush, conn.writable())
             if payloads is None:  # LIVE: the shared frame, framed once for all
                 assert flush is not None
@@ -289,6 +308,8 @@ class RoomRuntime:
                 skipped += 1
         self.n_out += sent
         self.n_skipped += skipped
+        if self.link is not None and self.link.owner:
+            self.link.deliver_remote(flush)
 
     def report_latency(self, now: float) -> None:
         """Tell v4 members each driving connection's round trip (``Connection.rtt``), at
@@ -301,7 +322,8 @@ class RoomRuntime:
         members = self.room.members
         ms: dict[int, int] = {}
         for conn, member in members.items():
-            assert isinstance(conn, Connection)
+            if not isinstance(conn, Connection):
+                continue
             if conn.rtt >= 0:
                 v = min(MAX_LATENCY_MS, round(conn.rtt * 1000))
                 for slot in member.driven:
@@ -315,7 +337,8 @@ class RoomRuntime:
         now_told: set[Connection] = set()
         texts: dict[bool, tuple[str, bytes]] = {}  # whole report?, (text, framed)
         for conn, member in list(members.items()):
-            assert isinstance(conn, Connection)
+            if not isinstance(conn, Connection):
+                continue
             # never to v1-v3 (their wire has no such message), and only after the Roster
             if member.version < MOUTH_VERSION or member.roster_seen < 0:
                 continue
@@ -338,6 +361,8 @@ class RoomRuntime:
         """Write what a member that needs a Snapshot (or is new) needs now, if its socket
         can take it."""
         member = self.room.members.get(conn)
+        if self.link is not None and not self.link.owner:
+            return  # a follower's members get theirs from the owner
         if member is not None:
             payloads = self.room.route(member, None, conn.writable())
             if payloads:
@@ -356,8 +381,18 @@ class RoomRuntime:
             room.unseat_remote(event.avatar_id)
         self.changed()
 
+    def resync(self, conn: Connection) -> None:
+        """The member asked for a Snapshot (it saw a gap)."""
+        if self.link is not None and not self.link.owner:
+            self.link.resync(conn)
+            return
+        self.room.resync(conn)
+        self.catch_up(conn)
+
     def close(self) -> None:
         self.unsubscribe()
+        if self.link is not None:
+            self.link.close()
         self.task.cancel()
         self.rt.metrics.forget_room(self.room.id)
 
@@ -426,8 +461,7 @@ class Session:
             return
         msg = decode(data, self.version)
         if isinstance(msg, SnapshotRequest):
-            self.room.resync(self.conn)
-            rr.catch_up(self.conn)
+            rr.resync(self.conn)
         elif isinstance(msg, Ping):
             self.conn.send([encode(Pong(msg.nonce), self.version)])
         elif not isinstance(msg, Pong):
@@ -473,6 +507,7 @@ class Realtime:
         self._ending: set[asyncio.Task[None]] = set()
         self.node = node
         self.backplane: Backplane = backplane if backplane is not None else InProcessBackplane()
+        self.cluster: Node | None = None  # rooms across nodes (MIEN_REDIS_URL), from start
         self.metrics = Metrics()
         self.counter = ConnectionCounter(
             settings.max_connections_per_client, settings.max_connections
@@ -494,6 +529,11 @@ class Realtime:
 
     async def start(self) -> None:
         self._closing = False
+        if self.settings.redis_url and self.cluster is None:
+            from .cluster import Node  # redis is imported only by a clustered node
+
+            self.cluster = Node(self.settings, self.settings.redis_url, self.settings.node_name)
+            await self.cluster.start()
         self._watchdog = asyncio.create_task(self._watch(), name="mien-send-watchdog")
         self._revocation_poll = asyncio.create_task(
             self._watch_revocations(), name="mien-revocations"
@@ -508,6 +548,9 @@ class Realtime:
                     await task
         for conn in list(self.connections):
             await conn.close(CloseCode.SERVICE_RESTART, CloseCode.SERVICE_RESTART.reason)
+        if self.cluster is not None:
+            await self.cluster.stop()
+            self.cluster = None
         for rr in list(self.rooms.values()):
             rr.close()
         self.rooms.clear()
@@ -628,6 +671,11 @@ class Realtime:
             rr = self.rooms.get(info.id)
             if rr is not None and len(rr.room.members) >= rr.room.max_members:
                 raise Refusal(CloseCode.ROOM_FULL, f"room full ({rr.room.max_members} members)")
+            if self.cluster is not None:  # the whole room, on every node
+                limit = min(self.settings.max_members_per_room, info.max_members or 1 << 30)
+                n = await self.cluster.count(info.id)
+                if n is not None and n >= limit:
+                    raise Refusal(CloseCode.ROOM_FULL, f"room full ({limit} members)")
         except BaseException:
             self.counter.release(address)
             raise
@@ -656,13 +704,13 @@ class Realtime:
         if rr is None:
             self._epoch += 1
             rr = self.rooms[ticket.room.id] = RoomRuntime(self, ticket.room, self._epoch % 127 + 1)
+        seats = [(a.id, tuple(sorted(a.assets.items()))) for a in ticket.avatars]
         try:
-            slots, displaced = rr.room.join(
-                conn,
-                [(a.id, tuple(sorted(a.assets.items()))) for a in ticket.avatars],
-                hello.version,
-            )
-        except RoomError:
+            if rr.link is not None:  # the room's owner node seats it (cluster.py)
+                slots, displaced = await rr.link.join(conn, seats, hello.version)
+            else:
+                slots, displaced = rr.room.join(conn, seats, hello.version)
+        except (RoomError, Refusal):
             self._maybe_drop(rr)
             raise
         self.connections.add(conn)
@@ -674,7 +722,10 @@ class Realtime:
                 self.node, rr.room.id, AvatarJoined(a.id, tuple(sorted(a.assets.items())))
             )
         for old in displaced:
-            assert isinstance(old, Connection)
+            if not isinstance(old, Connection):  # a member on another node
+                assert rr.link is not None
+                rr.link.displace(old)
+                continue
             self.count_close(CloseCode.POLICY_VIOLATION)
             asyncio.get_running_loop().create_task(
                 old.close(CloseCode.POLICY_VIOLATION, "avatar taken over by a newer connection")
@@ -721,10 +772,15 @@ class Realtime:
         member = rr.room.members.get(conn)
         gone = [] if member is None else [session.avatars[s] for s in member.driven]
         rr.room.leave(conn)
+        if rr.link is not None:
+            rr.link.leave(conn)
         for avatar_id in gone:
             self.backplane.publish(self.node, rr.room.id, AvatarLeft(avatar_id))
         rr.m_members.set(len(rr.room.members))
         rr.changed()
+        self._maybe_drop(rr)
+
+    def drop_if_empty(self, rr: RoomRuntime) -> None:
         self._maybe_drop(rr)
 
     def _maybe_drop(self, rr: RoomRuntime) -> None:

@@ -33,7 +33,7 @@ Invariants:
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Iterable
+from collections.abc import Hashable, Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -140,12 +140,18 @@ class Room:
         presence_interval: float = 0.0,
     ) -> None:
         self.id = room_id
-        self.epoch = epoch
-        self.seq = 0  # seq of the last frame; a Snapshot before any frame says seq 0
         self.library_version = library_version
         self.max_members = max_members
         self.max_seats = min(max_seats, MAX_SLOTS_V2)
         self.presence_interval = presence_interval
+        self.reset(epoch)
+
+    def reset(self, epoch: int) -> None:
+        """Empty the room (no member, no seat, no state) under ``epoch``, keeping its
+        settings: a node that starts or stops owning the room (cluster) re-seats its
+        own members in the same object, which its sessions hold."""
+        self.epoch = epoch
+        self.seq = 0  # seq of the last frame; a Snapshot before any frame says seq 0
         self.members: dict[Hashable, MemberState] = {}
         self.seats: dict[int, Seat] = {}  # live: includes pending joins, excludes leaves
         self.driver: dict[int, Hashable] = {}  # slot -> member driving it
@@ -188,11 +194,14 @@ class Room:
         key: Hashable,
         avatars: Iterable[tuple[str, tuple[tuple[str, str], ...]]],
         version: int = PROTOCOL_VERSION,
+        at: Mapping[str, int] | None = None,
     ) -> tuple[tuple[int, ...], list[Hashable]]:
         """Seat ``avatars`` ((avatar id, assets) pairs) for the new member ``key``; an
         avatar already seated is taken over (same slot, no presence change). Returns the
         member's driven slots and the members that lost an avatar to this one (the shell
-        closes those). Raises RoomFull and changes nothing when the room has no room."""
+        closes those). Raises RoomFull and changes nothing when the room has no room.
+        ``at``: the slot each avatar held before (a cluster node re-seating its members
+        under a new owner), used where still free."""
         wanted = list(dict(avatars).items())
         if key in self.members:
             raise RoomError("member joined twice")
@@ -202,7 +211,25 @@ class Room:
             raise RoomFull(f"room {self.id} holds more avatars than protocol v1 can address")
         new = [a for a, _ in wanted if a not in self.by_avatar]
         v1 = version < 2
-        free = self._free(len(new), v1)
+        chosen: dict[str, int] = {}
+        if at:
+            top = V1_SLOTS if v1 or self.v1_members else self.max_seats
+            for a in new:
+                s = at.get(a)
+                if (
+                    s is not None
+                    and 0 <= s < top
+                    and s not in self.seats
+                    and s not in self.view
+                    and s not in chosen.values()
+                ):
+                    chosen[a] = s
+            taken = set(chosen.values())
+            need = len(new) - len(chosen)
+            free = [s for s in self._free(need + len(taken), v1) if s not in taken][:need]
+            new = [a for a in new if a not in chosen]
+        else:
+            free = self._free(len(new), v1)
         if len(new) > len(free):
             limit = V1_SLOTS if self.v1_members or v1 else self.max_seats
             raise RoomFull(f"room {self.id} has no free slot (at most {limit} avatars)")
@@ -216,7 +243,7 @@ class Room:
         for avatar_id, assets in wanted:
             slot = self.by_avatar.get(avatar_id)
             if slot is None:
-                slot = free.pop()
+                slot = chosen[avatar_id] if avatar_id in chosen else free.pop()
                 self.by_avatar[avatar_id] = slot
                 self._joined.add(slot)
             else:
@@ -551,6 +578,15 @@ class Room:
             assert flush is not None
             return [flush.frame_for(member.version)]
         return out
+
+    def new_epoch(self, epoch: int) -> None:
+        """Go on under ``epoch`` (a cluster owner that starts a new ownership): frames of
+        the old epoch stop, and every member gets a Snapshot of the new one."""
+        self.epoch = epoch
+        self._snapshots.clear()
+        for member in self.members.values():
+            if member.phase is Phase.LIVE:
+                self.move(member, Phase.RESYNCING)
 
     def resync(self, key: Hashable) -> None:
         """Member ``key`` asked for a Snapshot (it saw a gap): it gets one on delivery."""

@@ -72,6 +72,12 @@ class Settings(BaseSettings):
     handshake_timeout_s: float = 10.0
     send_timeout_s: float = 10.0  # a member whose socket takes longer is dropped
     join_token_ttl_s: int = 24 * 3600
+    # Rooms across nodes (cluster.py, docs/ARCHITECTURE.md): a redis:// URL; unset, the
+    # node serves its rooms alone. Every node of a cluster shares the store and secret.
+    redis_url: str | None = None
+    node_name: str | None = None  # this node's name in Redis; default host-pid-random
+    cluster_lease_s: float = Field(default=2.5, gt=0.5)  # a room owner's lease (renewed 1/s)
+    presence_ttl_s: float = Field(default=1.5, gt=0.5)  # a member of a dead node leaves then
     # SIGTERM drains (docs/DEPLOY.md): /readyz answers 503, new joins are refused, live
     # websockets close with 1012 and the process exits 0, all within drain_s seconds
     drain_s: float = Field(default=10.0, gt=0)

@@ -1,0 +1,1060 @@
+"""Rooms across nodes on Redis (``MIEN_REDIS_URL``): one owner node per room.
+
+The owner holds the room's lease key (``SET NX PX``, renewed by a check-and-renew
+script) and its ``Room`` holds every member of the room, on any node: its own
+connections, and a ``RemoteKey`` for each member on another node. The other nodes
+(followers) keep a ``Room`` of their own members only (who drives which slot, what they
+changed since the last uplink) and send the owner, once per owner frame, their members'
+changes as block bytes. The owner flushes one RoomFrame per tick, as a single node does,
+writes it to its own members and publishes it once (for the protocol versions its remote
+members speak, in one message), fenced by its lease, on the room's down channel; the
+followers write those same bytes to their members. Rosters and Snapshots for remote
+members travel in the same message (each distinct payload once). See docs/ARCHITECTURE.md
+"Rooms across nodes" for why this design and what it costs.
+
+Every message on Redis has a header: the ownership token (a random 64-bit epoch per
+ownership), the message number within it, the room's client epoch and frame seq, and the
+owner's frame gap. A follower drops messages of retired tokens and numbers it has seen;
+a gap or a new token makes it re-register its members (a ``sync``), so they get
+Snapshots. The client wire is untouched (its epoch changes with the owner's, 1..127).
+
+Presence: each node writes its members in the room's sorted set scored by expiry (server
+time + ``presence_ttl_s``) every ``HEARTBEAT_S``; the owner drops remote members whose
+entry expired. The room-full check counts that set; the owner's Room enforces it exactly.
+
+The pub/sub connection is supervised: on any error it is rebuilt with backoff, every
+channel resubscribed, and each room resynced (an owner starts a new ownership token and
+epoch; a follower re-registers). Redis-py's asyncio pub/sub does not do this itself."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import random
+import socket
+import struct
+import time
+from collections import deque
+from collections.abc import Hashable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import redis.asyncio as aioredis
+from redis.exceptions import RedisError
+
+from mien_protocol import blocks
+from mien_protocol.errors import CloseCode
+
+from . import framing
+from .errors import Refusal, RoomError
+from .framing import Payload
+from .room import Room
+from .settings import Settings
+from .ws import Connection
+
+log = logging.getLogger("mien.cluster")
+
+HEARTBEAT_S = 0.5  # each node writes its members' presence this often
+CHECK_S = 0.25  # the owner drops expired remote members this often
+RENEW_S = 1.0  # the owner renews its lease this often
+UP_DELAY_S = 0.002  # a follower's change waits at most this for others to share its uplink
+# a follower sends its uplink this long before the owner's next frame is due (so changes
+# made on another node make the owner's next frame, as local ones do)
+UP_MARGIN_S = 0.003
+JOIN_TIMEOUT_S = 3.0  # a member joining on a follower waits this long for the owner
+SYNC_RETRY_S = 1.0  # a follower whose members are still not caught up syncs again
+STALL_S = 0.25  # a presence check that took longer saw a stalled Redis: not judged
+
+TAKEN_OVER = "avatar taken over by a newer connection"
+
+DOWN, UP = 1, 2
+_DOWN = struct.Struct(">BQIBHI")  # kind, token, n, client epoch, seq, owner gap (us)
+_UP = struct.Struct(">BQI")  # kind, owner token addressed, age of the oldest change (us)
+_BLOB = struct.Struct(">BI")  # kind (0 binary, 1 text), length
+_REC = struct.Struct(">HH")  # slot, block length
+
+# check-and-renew: the lease is extended only by the ownership that holds it
+RENEW = """
+if redis.call('GET', KEYS[1]) == ARGV[1] then
+  return redis.call('PEXPIRE', KEYS[1], ARGV[2])
+end
+return 0
+"""
+# take the lease when free; else tell how long it has left and who holds it
+ACQUIRE = """
+if redis.call('SET', KEYS[1], ARGV[1], 'NX', 'PX', ARGV[2]) then return 'won' end
+local v = redis.call('GET', KEYS[1])
+if not v then v = '' end
+return {redis.call('PTTL', KEYS[1]), v}
+"""
+# a new ownership token for the lease this node holds (compare-and-set)
+REPLACE = """
+if redis.call('GET', KEYS[1]) == ARGV[1] then
+  redis.call('SET', KEYS[1], ARGV[2], 'PX', ARGV[3])
+  return 1
+end
+return 0
+"""
+RELEASE = """
+if redis.call('GET', KEYS[1]) == ARGV[1] then return redis.call('DEL', KEYS[1]) end
+return 0
+"""
+# the owner's publish, fenced: a node that lost the lease publishes nothing
+PUBLISH = """
+if redis.call('GET', KEYS[1]) == ARGV[1] then return redis.call('PUBLISH', ARGV[2], ARGV[3]) end
+return -1
+"""
+# presence, scored by expiry in the server's clock (a paused or sleeping Redis applies it
+# when it runs, so the score is never already stale)
+HEARTBEAT = """
+local t = redis.call('TIME')
+local exp = t[1] * 1000 + math.floor(t[2] / 1000) + tonumber(ARGV[1])
+for i = 2, #ARGV do redis.call('ZADD', KEYS[1], exp, ARGV[i]) end
+redis.call('PEXPIRE', KEYS[1], tonumber(ARGV[1]) * 4)
+return exp
+"""
+LIVE = """
+local t = redis.call('TIME')
+local now = t[1] * 1000 + math.floor(t[2] / 1000)
+redis.call('ZREMRANGEBYSCORE', KEYS[1], '-inf', now)
+return redis.call('ZRANGE', KEYS[1], 0, -1)
+"""
+
+
+class Runtime(Protocol):
+    """What this module needs of realtime's RoomRuntime (it imports nothing above it)."""
+
+    room: Room
+    rt: Any  # the Realtime: count_close(code), drop_if_empty(runtime)
+    tick: float
+    gap: float
+    first_change: float | None
+    dirty: asyncio.Event
+    n_in: int
+    n_coalesced: int
+    m_members: Any
+
+    def changed(self) -> None: ...
+
+    def changed_at(self, t: float) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class RemoteKey:
+    """A member on another node, as the owner's Room keys it."""
+
+    node: str
+    mid: str
+
+
+@dataclass(slots=True, eq=False)
+class Local:
+    """A member on this node: what re-seats it under a new owner."""
+
+    conn: Connection
+    mid: str
+    version: int
+    avatars: list[tuple[str, tuple[tuple[str, str], ...]]]
+    slots: dict[str, int] = field(default_factory=dict)  # avatar id -> slot
+    live: bool = False  # (follower) it holds the owner's current frame
+    state: dict[int, blocks.Parts] = field(default_factory=dict)  # (follower) slot -> state
+
+
+def _blobs(payloads: list[Payload]) -> bytes:
+    out = bytearray(len(payloads).to_bytes(2, "big"))
+    for p in payloads:
+        data = p if isinstance(p, bytes) else p.encode()
+        out += _BLOB.pack(isinstance(p, str), len(data))
+        out += data
+    return bytes(out)
+
+
+def _read_blobs(data: bytes, pos: int) -> tuple[list[Payload], int]:
+    n = int.from_bytes(data[pos : pos + 2], "big")
+    pos += 2
+    out: list[Payload] = []
+    for _ in range(n):
+        text, size = _BLOB.unpack_from(data, pos)
+        pos += _BLOB.size
+        chunk = data[pos : pos + size]
+        out.append(chunk.decode() if text else chunk)
+        pos += size
+    return out, pos
+
+
+def encode_down(
+    token: int, n: int, epoch: int, seq: int, gap: float, blobs: list[Payload], ctl: dict[str, Any]
+) -> bytes:
+    head = _DOWN.pack(DOWN, token, n, epoch, seq, min(0xFFFFFFFF, int(gap * 1e6)))
+    return head + _blobs(blobs) + (json.dumps(ctl, separators=(",", ":")).encode() if ctl else b"")
+
+
+def encode_up(token: int, age: float, records: bytes, ctl: dict[str, Any]) -> bytes:
+    head = _UP.pack(UP, token, min(0xFFFFFFFF, max(0, int(age * 1e6))))
+    return head + len(records).to_bytes(4, "big") + records + json.dumps(ctl).encode()
+
+
+def record(slot: int, block: bytes) -> bytes:
+    return _REC.pack(slot, len(block)) + block
+
+
+def node_name() -> str:
+    host = socket.gethostname().replace("#", "-")[:40]
+    return f"{host}-{os.getpid()}-{random.getrandbits(24):06x}"
+
+
+class Node:
+    """This process's link to the other nodes: the Redis clients, the supervised pub/sub
+    connection, presence heartbeats, and a ``ClusterRoom`` per room with members here."""
+
+    def __init__(self, s: Settings, url: str, name: str | None = None) -> None:
+        self.url = url
+        self.name = name or node_name()
+        self.lease_ms = int(s.cluster_lease_s * 1000)
+        self.presence_ms = int(s.presence_ttl_s * 1000)
+        self.redis: Any = aioredis.Redis.from_url(
+            url, socket_connect_timeout=1.0, socket_timeout=4.0, health_check_interval=0
+        )
+        self.scripts = {
+            name: self.redis.register_script(src)
+            for name, src in (
+                ("renew", RENEW),
+                ("acquire", ACQUIRE),
+                ("replace", REPLACE),
+                ("release", RELEASE),
+                ("publish", PUBLISH),
+                ("heartbeat", HEARTBEAT),
+                ("live", LIVE),
+            )
+        }
+        self.rooms: dict[str, ClusterRoom] = {}
+        self.channels: dict[bytes, tuple[ClusterRoom, int]] = {}  # channel -> room, kind
+        self.ps: Any = None
+        self.generation = 0  # pub/sub connections made
+        self.connected = asyncio.Event()
+        self.tasks: list[asyncio.Task[None]] = []
+        self.n_mid = 0
+        # counters for /metrics and the bench: messages and bytes this node published
+        self.published = 0
+        self.published_bytes = 0
+        self.reconnects = 0
+
+    async def start(self) -> None:
+        self.tasks = [
+            asyncio.create_task(self._subscriber(), name="mien-cluster-pubsub"),
+            asyncio.create_task(self._heartbeat(), name="mien-cluster-heartbeat"),
+        ]
+
+    async def stop(self) -> None:
+        for cr in list(self.rooms.values()):
+            await cr.release()
+        for t in self.tasks:
+            t.cancel()
+        for t in self.tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        with contextlib.suppress(Exception):
+            await self.redis.aclose()
+
+    def new_mid(self) -> str:
+        self.n_mid += 1
+        return f"{self.name}#{self.n_mid}"
+
+    def attach(self, rr: Runtime) -> ClusterRoom:
+        cr = ClusterRoom(self, rr)
+        self.rooms[rr.room.id] = cr
+        return cr
+
+    # -- pub/sub ---------------------------------------------------------------------------
+
+    def want(self, channel: bytes, cr: ClusterRoom | None, kind: int = 0) -> None:
+        """Subscribe to (``cr`` given) or unsubscribe from ``channel``."""
+        if cr is None:
+            if self.channels.pop(channel, None) is not None and self.ps is not None:
+                asyncio.get_running_loop().create_task(self._call("unsubscribe", channel))
+        else:
+            had = channel in self.channels
+            self.channels[channel] = (cr, kind)
+            if not had and self.ps is not None:
+                asyncio.get_running_loop().create_task(self._call("subscribe", channel))
+
+    async def _call(self, what: str, channel: bytes) -> None:
+        ps = self.ps
+        if ps is None:
+            return  # the supervisor subscribes to every wanted channel when it reconnects
+        try:
+            await getattr(ps, what)(channel)
+        except (RedisError, OSError) as exc:
+            log.warning("cluster: %s %s failed: %s", what, channel, exc)
+
+    async def _subscriber(self) -> None:
+        backoff = 0.05
+        while True:
+            ps = self.redis.pubsub(ignore_subscribe_messages=True)
+            try:
+                await ps.subscribe(f"mien:node:{self.name}", *self.channels)
+                self.ps = ps
+                self.connected.set()
+                if self.generation:
+                    self.reconnects += 1
+                    log.warning("cluster: pub/sub reconnected; resyncing %d rooms", len(self.rooms))
+                    for cr in list(self.rooms.values()):
+                        cr.resync_all()
+                self.generation += 1
+                backoff = 0.05
+                while True:
+                    msg = await ps.get_message(timeout=1.0)
+                    if msg is None or msg.get("type") != "message":
+                        continue
+                    target = self.channels.get(msg["channel"])
+                    if target is None:
+                        continue
+                    cr, kind = target
+                    try:
+                        if kind == DOWN:
+                            cr.on_down(msg["data"])
+                        else:
+                            cr.on_up(msg["data"])
+                    except Exception:  # a bug: log it, keep reading
+                        log.exception("cluster: room %s: bad message", cr.id)
+            except asyncio.CancelledError:
+                raise
+            except (RedisError, OSError) as exc:
+                log.warning("cluster: pub/sub lost (%s); reconnecting", exc)
+            finally:
+                self.ps = None
+                self.connected.clear()
+                with contextlib.suppress(Exception):
+                    await ps.aclose()
+            await asyncio.sleep(backoff * (0.5 + random.random()))
+            backoff = min(1.0, backoff * 2)
+
+    async def publish(self, channel: str, data: bytes) -> int:
+        n = int(await self.redis.publish(channel, data))
+        self.published += 1
+        self.published_bytes += len(data)
+        return n
+
+    async def fenced_publish(self, lease: str, token: str, channel: str, data: bytes) -> int:
+        n = int(await self.scripts["publish"](keys=[lease], args=[token, channel, data]))
+        if n >= 0:
+            self.published += 1
+            self.published_bytes += len(data)
+        return n
+
+    # -- presence --------------------------------------------------------------------------
+
+    async def _heartbeat(self) -> None:
+        loop = asyncio.get_running_loop()
+        next_beat = 0.0
+        while True:
+            try:
+                now = loop.time()
+                if now >= next_beat:
+                    next_beat = now + HEARTBEAT_S
+                    await self.beat()
+                for cr in list(self.rooms.values()):
+                    if cr.owner:
+                        await cr.check_presence()
+            except asyncio.CancelledError:
+                raise
+            except (RedisError, OSError) as exc:
+                log.debug("cluster: heartbeat failed: %s", exc)
+            await asyncio.sleep(CHECK_S)
+
+    async def beat(self) -> None:
+        await self.redis.set(f"mien:node:{self.name}", "1", px=self.presence_ms)
+        for cr in list(self.rooms.values()):
+            await cr.beat()
+
+    async def count(self, room_id: str) -> int | None:
+        """Members of the room on every node (None when Redis cannot say now)."""
+        try:
+            return int(await self.redis.zcard(f"mien:{{{room_id}}}:members"))
+        except (RedisError, OSError):
+            return None
+
+
+class ClusterRoom:
+    """One room's share of the cluster on this node: its role (owner or follower), the
+    lease loop, and both directions of its messages."""
+
+    def __init__(self, node: Node, rr: Runtime) -> None:
+        self.node = node
+        self.rr = rr
+        self.id = rid = rr.room.id
+        self.k_lease = f"mien:{{{rid}}}:lease"
+        self.k_members = f"mien:{{{rid}}}:members"
+        self.ch_down = f"mien:{{{rid}}}:down"
+        self.ch_up = f"mien:{{{rid}}}:up"
+        self.loop = asyncio.get_running_loop()
+        self.owner = False
+        self.token = 0  # the current ownership (ours when owner); 0: none known
+        self.retired: deque[int] = deque(maxlen=64)
+        self.n = 0  # down messages: the last sent (owner) or seen (follower)
+        self.ready = asyncio.Event()
+        self.locals: dict[Connection, Local] = {}
+        self.by_mid: dict[str, Local] = {}
+        self.joining: dict[str, asyncio.Future[tuple[int, ...]]] = {}
+        # owner: remote members, since when; what the next down message tells nodes
+        self.remotes: dict[RemoteKey, float] = {}
+        self.ctl: dict[str, dict[str, Any]] = {}
+        self.hello = False
+        # follower: resyncs and leaves for the next uplink; when the owner's frame came
+        self.up_ctl: dict[str, Any] = {}
+        self.frame_at = -1e9
+        self.owner_gap = rr.tick
+        self.up_at = -1e9
+        self.kick = asyncio.Event()
+        self._candidate = 0  # the token offered in the last lease attempt
+        self.sync_at = -1e9  # when the last sync went
+        self.sending: asyncio.Task[None] | None = None
+        self.closed = False
+        self.task = asyncio.create_task(self._lease(), name=f"mien-cluster-{rid}")
+
+    # -- roles -----------------------------------------------------------------------------
+
+    async def _lease(self) -> None:
+        node = self.node
+        while not self.closed:
+            try:
+                if self.owner:
+                    ok = await node.scripts["renew"](
+                        keys=[self.k_lease], args=[self.lease_value(), node.lease_ms]
+                    )
+                    if not int(ok):
+                        log.warning("cluster: room %s: lease lost", self.id)
+                        self.become_follower()
+                        continue
+                    await asyncio.sleep(RENEW_S)
+                    continue
+                got = await node.scripts["acquire"](
+                    keys=[self.k_lease], args=[self._new_value(), node.lease_ms]
+                )
+                if got == b"won":
+                    self.become_owner()
+                    await asyncio.sleep(RENEW_S)
+                    continue
+                pttl, value = int(got[0]), bytes(got[1]).decode()
+                self.follow(value)
+                late = self.loop.time() - self.sync_at > SYNC_RETRY_S
+                if self.token and late and any(not m.live for m in self.locals.values()):
+                    self.send_sync()  # the owner has not caught them up: ask again
+                await asyncio.sleep(min(0.25, max(0.005, pttl / 1000 + 0.002)))
+            except asyncio.CancelledError:
+                raise
+            except (RedisError, OSError) as exc:
+                log.debug("cluster: room %s: lease: %s", self.id, exc)
+                await asyncio.sleep(0.1 + 0.1 * random.random())
+
+    def lease_value(self) -> str:
+        return f"{self.node.name} {self.token}"
+
+    def _new_value(self) -> str:
+        self._candidate = random.getrandbits(63) or 1
+        return f"{self.node.name} {self._candidate}"
+
+    def _retire(self) -> None:
+        if self.token:
+            self.retired.append(self.token)
+
+    def become_owner(self) -> None:
+        """This node took the lease: a fresh room (new epoch) with its own members, the
+        others re-register when they see the new token."""
+        rr = self.rr
+        room = rr.room
+        self._save_local_state()
+        self._retire()
+        self.token = self._candidate
+        self.owner = True
+        self.n = 0
+        self.remotes.clear()
+        self.ctl = {}
+        old = room.epoch
+        room.reset(_new_epoch(old))
+        self._reseat(own=True)
+        self.node.want(self.ch_down.encode(), None)
+        self.node.want(self.ch_up.encode(), self, UP)
+        self.hello = True
+        log.info("cluster: room %s: owner (token %x, epoch %d)", self.id, self.token, room.epoch)
+        self.ready.set()
+        rr.changed()
+
+    def become_follower(self) -> None:
+        """This node lost the lease (or never had it): its members wait for the owner."""
+        rr = self.rr
+        if self.owner:
+            self._save_local_state()
+            self._retire()
+            self.token = 0
+        self.owner = False
+        self.remotes.clear()
+        self.ctl = {}
+        rr.room.reset(rr.room.epoch)
+        self._reseat(own=False)
+        self.node.want(self.ch_up.encode(), None)
+        self.node.want(self.ch_down.encode(), self, DOWN)
+
+    def follow(self, value: str) -> None:
+        if self.owner:
+            self.become_follower()
+        elif self.ch_down.encode() not in self.node.channels:
+            self.node.want(self.ch_down.encode(), self, DOWN)
+        _, _, tok = value.partition(" ")
+        token = int(tok) if tok.isdigit() else 0
+        if token and token != self.token and token not in self.retired:
+            self.adopt(token, -1)
+        self.ready.set()
+
+    def adopt(self, token: int, n: int) -> None:
+        """A new owner (seen in the lease or in its first message): register with it."""
+        self._retire()
+        self.token = token
+        self.n = n
+        self.send_sync()
+
+    def _save_local_state(self) -> None:
+        """Our members' full state, from the room (owner) into ``Local.state``."""
+        room = self.rr.room
+        if not self.owner:
+            for local in self.locals.values():
+                self._drain_pending(local)
+            return
+        for local in self.locals.values():
+            member = room.members.get(local.conn)
+            if member is None:
+                continue
+            for slot in member.driven:
+                parts = blocks.parts(room.state_block(slot))
+                pending = room.pending.get(slot)
+                if pending is not None:
+                    blocks.overlay(parts, pending)
+                local.state[slot] = parts
+
+    def _drain_pending(self, local: Local) -> None:
+        room = self.rr.room
+        member = room.members.get(local.conn)
+        if member is None:
+            return
+        for slot in member.driven:
+            block = room.pending.get(slot)
+            if block is not None:
+                state = local.state.setdefault(slot, list(blocks.DEFAULT_PARTS))
+                blocks.overlay(state, block)
+
+    def _reseat(self, own: bool) -> None:
+        """Seat our members again (same slots where free) after ``Room.reset``."""
+        room = self.rr.room
+        for local in list(self.locals.values()):
+            try:
+                slots, _ = room.join(local.conn, local.avatars, local.version, at=local.slots)
+            except RoomError as exc:
+                self._close(local, exc.close_code, str(exc))
+                continue
+            member = room.members[local.conn]
+            local.slots = {room.seats[s].avatar_id: s for s in member.driven}
+            local.live = False
+            fut = self.joining.pop(local.mid, None)
+            if fut is not None and not fut.done():
+                fut.set_result(slots)
+            if own:
+                for slot in member.driven:
+                    state = local.state.get(slot)
+                    if state is not None:
+                        room.update_block(local.conn, slot, blocks.join(state))
+                local.state.clear()
+
+    def resync_all(self) -> None:
+        """The pub/sub connection came back: messages may be lost. An owner starts a new
+        ownership (token and epoch: every member resyncs); a follower re-registers."""
+        if self.owner:
+            self.loop.create_task(self._new_ownership())
+        else:
+            for local in self.locals.values():
+                local.live = False
+            if self.token:
+                self.send_sync()
+
+    async def _new_ownership(self) -> None:
+        token = random.getrandbits(63) or 1
+        try:
+            ok = await self.node.scripts["replace"](
+                keys=[self.k_lease],
+                args=[self.lease_value(), f"{self.node.name} {token}", self.node.lease_ms],
+            )
+        except (RedisError, OSError):
+            ok = 0
+        if not self.owner:
+            return
+        if not int(ok):
+            self.become_follower()
+            return
+        self._retire()
+        self.token = token
+        self.n = 0
+        room = self.rr.room
+        room.new_epoch(_new_epoch(room.epoch))
+        self.hello = True
+        self.rr.changed()
+
+    # -- members on this node -----------------------------------------------------------
+
+    async def join(
+        self,
+        conn: Connection,
+        avatars: list[tuple[str, tuple[tuple[str, str], ...]]],
+        version: int,
+    ) -> tuple[tuple[int, ...], list[Hashable]]:
+        """Seat a member of this node: at once as owner; as follower once the owner
+        has (the owner's Room decides slots and fullness). Raises Refusal."""
+        try:
+            async with asyncio.timeout(JOIN_TIMEOUT_S):
+                await self.ready.wait()
+        except TimeoutError:
+            raise Refusal(CloseCode.TRY_AGAIN_LATER, "the room's owner node is not known") from None
+        local = Local(conn, self.node.new_mid(), version, avatars)
+        room = self.rr.room
+        if self.owner:
+            slots, displaced = room.join(conn, avatars, version)
+            self._register(local, slots)
+            self.loop.create_task(self._beat_now())
+            return slots, displaced
+        fut: asyncio.Future[tuple[int, ...]] = self.loop.create_future()
+        self.joining[local.mid] = fut
+        self.locals[conn] = local
+        self.by_mid[local.mid] = local
+        try:
+            await self._beat_now()  # presence first: the owner's check must see it
+            self._up_join(local)
+            async with asyncio.timeout(JOIN_TIMEOUT_S):
+                slots = await fut
+        except TimeoutError:
+            self._forget(local)
+            raise Refusal(CloseCode.TRY_AGAIN_LATER, "the room's owner did not answer") from None
+        except BaseException:
+            self._forget(local)
+            raise
+        finally:
+            self.joining.pop(local.mid, None)
+        if conn not in room.members:  # re-seated meanwhile when we became owner
+            at = dict(local.slots) or {a: s for (a, _), s in zip(avatars, slots, strict=False)}
+            slots, _ = room.join(conn, avatars, version, at=at)
+        local.slots = {room.seats[s].avatar_id: s for s in slots}
+        return slots, []
+
+    def _register(self, local: Local, slots: tuple[int, ...]) -> None:
+        room = self.rr.room
+        local.slots = {room.seats[s].avatar_id: s for s in slots}
+        self.locals[local.conn] = local
+        self.by_mid[local.mid] = local
+
+    def _forget(self, local: Local) -> None:
+        self.locals.pop(local.conn, None)
+        self.by_mid.pop(local.mid, None)
+        self.loop.create_task(self._zrem(local.mid))
+
+    async def beat(self) -> None:
+        """Write our members' presence (scored by expiry)."""
+        mids = [m.mid for m in self.locals.values()]
+        if mids:
+            await self.node.scripts["heartbeat"](
+                keys=[self.k_members], args=[self.node.presence_ms, *mids]
+            )
+
+    async def _beat_now(self) -> None:
+        mids = [m.mid for m in self.locals.values()]
+        if mids:
+            with contextlib.suppress(RedisError, OSError):
+                await self.node.scripts["heartbeat"](
+                    keys=[self.k_members], args=[self.node.presence_ms, *mids]
+                )
+
+    async def _zrem(self, mid: str) -> None:
+        with contextlib.suppress(RedisError, OSError):
+            await self.node.redis.zrem(self.k_members, mid)
+
+    def leave(self, conn: Connection) -> None:
+        """Our member left (``Room.leave`` is done by the caller)."""
+        local = self.locals.get(conn)
+        if local is None:
+            return
+        self._forget(local)
+        if not self.owner:
+            self.up_ctl.setdefault("leave", []).append(local.mid)
+            self.rr.changed()
+
+    def resync(self, conn: Connection) -> None:
+        """(follower) our member asked for a Snapshot: the owner sends one."""
+        local = self.locals.get(conn)
+        if local is not None:
+            local.live = False
+            self.up_ctl.setdefault("resync", []).append(local.mid)
+            self.rr.changed()
+
+    def displace(self, key: Hashable) -> None:
+        """(owner) a member on another node lost its avatar to a newer connection."""
+        if isinstance(key, RemoteKey):
+            closes = self.ctl.setdefault("close", {})
+            closes[key.mid] = [int(CloseCode.POLICY_VIOLATION), TAKEN_OVER]
+
+    def _close(self, local: Local, code: int, reason: str) -> None:
+        self.rt_close(local.conn, code, reason)
+
+    def rt_close(self, conn: Connection, code: int, reason: str) -> None:
+        self.rr.rt.count_close(code)
+        self.loop.create_task(conn.close(code, reason))
+
+    # -- follower: uplink --------------------------------------------------------------------
+
+    def _up_join(self, local: Local) -> None:
+        self.up_ctl.setdefault("join", []).append(self._describe(local))
+        self.rr.changed()
+        self.kick.set()
+
+    def _describe(self, local: Local) -> dict[str, Any]:
+        return {
+            "mid": local.mid,
+            "v": local.version,
+            "av": [[a, [list(x) for x in assets]] for a, assets in local.avatars],
+            "at": local.slots,
+        }
+
+    def send_sync(self) -> None:
+        """Register every member of this node with the owner (a new owner, or messages
+        lost): it seats the unknown ones, resyncs the known ones, drops the gone ones."""
+        for local in self.locals.values():
+            local.live = False
+            self._drain_pending(local)
+        self.rr.room.pending.clear()
+        self.sync_at = self.loop.time()
+        self.up_ctl["sync"] = [self._describe(m) for m in self.locals.values()]
+        self.up_ctl.pop("join", None)
+        self.up_ctl.pop("resync", None)
+        self.rr.changed()
+        self.kick.set()
+
+    def up_due(self, first: float) -> float:
+        """When the uplink holding changes since ``first`` goes: shortly after the
+        change, but timed to reach the owner just before its next frame, and at most one
+        uplink per owner frame."""
+        gap = self.owner_gap
+        target = self.frame_at + gap - UP_MARGIN_S
+        if self.up_at > self.frame_at:  # sent since the last frame: wait for the next
+            target += gap
+        if self.up_ctl:
+            return first
+        return max(first + UP_DELAY_S, target)
+
+    async def follower_step(self) -> None:
+        rr = self.rr
+        loop = self.loop
+        while True:
+            if self.sending is not None and not self.sending.done():
+                await asyncio.wait([self.sending])  # no queue behind a stalled Redis
+            first = rr.first_change if rr.first_change is not None else loop.time()
+            wait = self.up_due(first) - loop.time()
+            if wait <= 0 or self.owner:
+                break
+            self.kick.clear()
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(wait):
+                    await self.kick.wait()
+        if self.owner:
+            return
+        rr.dirty.clear()
+        began = rr.first_change
+        rr.first_change = None
+        self.uplink(0.0 if began is None else loop.time() - began)
+
+    def uplink(self, age: float) -> None:
+        if not self.token:
+            self.up_ctl.pop("join", None)  # the sync to the next owner carries them
+            return
+        room = self.rr.room
+        pending = room.pending
+        out = bytearray()
+        sync = "sync" in self.up_ctl
+        if sync:  # full state of every member
+            for local in self.locals.values():
+                for slot, state in local.state.items():
+                    out += record(slot, blocks.join(state))
+        elif pending:
+            by_conn = self.locals
+            for slot, block in pending.items():
+                key = room.driver.get(slot)
+                holder = by_conn.get(key) if isinstance(key, Connection) else None
+                if holder is not None:
+                    held = holder.state.get(slot)
+                    if held is None:
+                        held = holder.state[slot] = list(blocks.DEFAULT_PARTS)
+                    blocks.overlay(held, block)
+                    out += record(slot, block)
+        pending.clear()
+        ctl = self.up_ctl
+        if not out and not ctl:
+            return
+        ctl["node"] = self.node.name
+        self.up_ctl = {}
+        data = encode_up(self.token, age, bytes(out), ctl)
+        self.up_at = self.loop.time()
+        self.sending = self.loop.create_task(self._send_up(data))
+
+    async def _send_up(self, data: bytes) -> None:
+        try:
+            await self.node.publish(self.ch_up, data)
+        except (RedisError, OSError) as exc:
+            log.debug("cluster: room %s: uplink lost: %s", self.id, exc)
+
+    # -- follower: the owner's messages ------------------------------------------------------
+
+    def on_down(self, data: bytes) -> None:
+        if self.owner or self.closed:
+            return
+        _, token, n, _epoch, _seq, gap_us = _DOWN.unpack_from(data, 0)
+        if token in self.retired:
+            return  # a stale owner's message: never applied
+        if token != self.token:
+            self.adopt(token, n - 1)
+        elif n <= self.n:
+            return  # seen already
+        elif self.n >= 0 and n != self.n + 1:  # a message lost: resync our members
+            log.warning("cluster: room %s: message %d after %d; resyncing", self.id, n, self.n)
+            self.send_sync()
+        self.n = n
+        self.frame_at = self.loop.time()
+        self.owner_gap = gap_us / 1e6 or self.rr.tick
+        self.kick.set()
+        payloads, pos = _read_blobs(data, _DOWN.size)
+        ctl: dict[str, Any] = json.loads(data[pos:]) if pos < len(data) else {}
+        for mid, slots in ctl.get("seated", {}).items():
+            fut = self.joining.get(mid)
+            if fut is not None and not fut.done():
+                fut.set_result(tuple(slots))
+        for mid, (code, reason) in ctl.get("refused", {}).items():
+            fut = self.joining.get(mid)
+            if fut is not None and not fut.done():
+                fut.set_exception(Refusal(CloseCode(code), reason))
+        for mid, (code, reason) in ctl.get("close", {}).items():
+            local = self.by_mid.get(mid)
+            if local is not None:
+                self._close(local, code, reason)
+        catchups: dict[str, list[int]] = ctl.get("cu", {})
+        frames: dict[str, int] = ctl.get("f", {})
+        framed: dict[int, bytes] = {}
+        for local in self.locals.values():
+            conn = local.conn
+            refs = catchups.get(local.mid)
+            if refs is not None:
+                conn.send([payloads[i] for i in refs])
+                local.live = True
+                continue
+            if not local.live:
+                continue
+            i = frames.get(str(local.version))
+            if i is None:
+                continue
+            if not conn.writable():  # skipped: a Snapshot later, never a backlog
+                local.live = False
+                self.up_ctl.setdefault("resync", []).append(local.mid)
+                self.rr.changed()
+                continue
+            if conn.transport is None:
+                conn.send([payloads[i]])
+                continue
+            f = framed.get(i)
+            if f is None:
+                f = framed[i] = framing.message(payloads[i])
+            conn.send_framed(f)
+
+    # -- owner: the followers' messages ----------------------------------------------------
+
+    def on_up(self, data: bytes) -> None:
+        if not self.owner or self.closed:
+            return
+        _, token, age_us = _UP.unpack_from(data, 0)
+        size = int.from_bytes(data[_UP.size : _UP.size + 4], "big")
+        pos = _UP.size + 4
+        records = data[pos : pos + size]
+        ctl: dict[str, Any] = json.loads(data[pos + size :])
+        node = str(ctl.get("node", ""))
+        if token != self.token and "sync" not in ctl:
+            return  # for an ownership that is over: the node syncs with us when it sees us
+        rr = self.rr
+        room = rr.room
+        for mid in ctl.get("leave", ()):
+            self._leave_remote(RemoteKey(node, mid))
+        if "sync" in ctl:
+            listed = set()
+            for rec in ctl["sync"]:
+                key = RemoteKey(node, rec["mid"])
+                listed.add(key)
+                if key in room.members:
+                    room.resync(key)
+                else:
+                    self._join_remote(key, rec)
+            for key in [k for k in self.remotes if k.node == node and k not in listed]:
+                self._leave_remote(key)
+        for rec in ctl.get("join", ()):
+            self._join_remote(RemoteKey(node, rec["mid"]), rec)
+        for mid in ctl.get("resync", ()):
+            key = RemoteKey(node, mid)
+            if key in room.members:
+                room.resync(key)
+        pos = 0
+        driver = room.driver
+        merged = 0
+        while pos < len(records):
+            slot, size = _REC.unpack_from(records, pos)
+            pos += _REC.size
+            driving = driver.get(slot)
+            if isinstance(driving, RemoteKey) and driving.node == node:
+                if room.update_block(driving, slot, records[pos : pos + size]):
+                    rr.n_coalesced += 1
+                merged += 1
+            pos += size
+        rr.n_in += len(data)
+        if merged or ctl:
+            rr.changed_at(self.loop.time() - age_us / 1e6)
+
+    def _join_remote(self, key: RemoteKey, rec: dict[str, Any]) -> None:
+        rr = self.rr
+        room = rr.room
+        avatars = [(str(a), tuple((str(k), str(v)) for k, v in assets)) for a, assets in rec["av"]]
+        try:
+            slots, displaced = room.join(key, avatars, int(rec["v"]), at=rec.get("at") or None)
+        except RoomError as exc:
+            self.ctl.setdefault("refused", {})[key.mid] = [int(exc.close_code), str(exc)]
+            rr.changed()
+            return
+        self.remotes[key] = self.loop.time()
+        self.ctl.setdefault("seated", {})[key.mid] = list(slots)
+        for old in displaced:
+            if isinstance(old, Connection):
+                self.rt_close(old, CloseCode.POLICY_VIOLATION, TAKEN_OVER)
+            else:
+                self.displace(old)
+        rr.m_members.set(len(room.members))
+        rr.changed()
+
+    def _leave_remote(self, key: RemoteKey) -> None:
+        rr = self.rr
+        if self.remotes.pop(key, None) is None and key not in rr.room.members:
+            return
+        rr.room.leave(key)
+        rr.m_members.set(len(rr.room.members))
+        rr.changed()
+        rr.rt.drop_if_empty(rr)
+
+    async def check_presence(self) -> None:
+        """(owner) drop remote members whose presence expired (their node died)."""
+        if not self.remotes:
+            return
+        t0 = self.loop.time()
+        live = await self.node.scripts["live"](keys=[self.k_members])
+        t1 = self.loop.time()
+        if t1 - t0 > STALL_S or not self.owner:
+            return  # Redis stalled: the scores may not hold the nodes' latest beats
+        alive = {bytes(m).decode() for m in live}
+        grace = self.node.presence_ms / 1000
+        for key, since in list(self.remotes.items()):
+            if key.mid not in alive and t1 - since > grace:
+                log.info("cluster: room %s: %s gone (presence expired)", self.id, key.mid)
+                self._leave_remote(key)
+
+    # -- owner: the frame ----------------------------------------------------------------------
+
+    def busy(self) -> bool:
+        return self.sending is not None and not self.sending.done()
+
+    async def wait_sent(self) -> None:
+        if self.sending is not None and not self.sending.done():
+            await asyncio.wait([self.sending])
+
+    def deliver_remote(self, flush: Any) -> None:
+        """(owner) after a flush: the frame for the versions our remote members speak,
+        their catch-ups, and what nodes must know, in one fenced publish."""
+        room = self.rr.room
+        members = room.members
+        route = room.route
+        blobs: list[Payload] = []
+        index: dict[int, int] = {}
+
+        def ref(p: Payload) -> int:
+            i = index.get(id(p))
+            if i is None:
+                i = index[id(p)] = len(blobs)
+                blobs.append(p)
+            return i
+
+        versions: set[int] = set()
+        cu: dict[str, list[int]] = {}
+        for key in self.remotes:
+            member = members.get(key)
+            if member is None:
+                continue
+            payloads = route(member, flush, True)
+            if payloads is None:
+                versions.add(member.version)
+            elif payloads:
+                cu[key.mid] = [ref(p) for p in payloads]
+        ctl: dict[str, Any] = dict(self.ctl)
+        self.ctl = {}
+        if flush is not None and versions:
+            ctl["f"] = {str(v): ref(flush.frame_for(v)) for v in sorted(versions)}
+        if cu:
+            ctl["cu"] = cu
+        if not ctl and not self.hello:
+            return
+        self.hello = False
+        self.n += 1
+        seq = flush.seq if flush is not None else room.seq
+        data = encode_down(self.token, self.n, room.epoch, seq, self.rr.gap, blobs, ctl)
+        self.sending = self.loop.create_task(self._send_down(data, self.token))
+
+    async def _send_down(self, data: bytes, token: int) -> None:
+        try:
+            n = await self.node.fenced_publish(
+                self.k_lease, f"{self.node.name} {token}", self.ch_down, data
+            )
+        except (RedisError, OSError) as exc:
+            log.debug("cluster: room %s: publish lost: %s", self.id, exc)
+            return
+        if n < 0 and self.owner and token == self.token:
+            log.warning("cluster: room %s: publish refused (lease lost)", self.id)
+            self.become_follower()
+
+    # -- end -----------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """The room has no member here any more."""
+        self.closed = True
+        self.task.cancel()
+        self.node.want(self.ch_down.encode(), None)
+        self.node.want(self.ch_up.encode(), None)
+        if self.node.rooms.get(self.id) is self:
+            del self.node.rooms[self.id]
+        if self.owner:
+            self.loop.create_task(self.release())
+
+    async def release(self) -> None:
+        if self.owner:
+            self.owner = False
+            with contextlib.suppress(RedisError, OSError):
+                await self.node.scripts["release"](keys=[self.k_lease], args=[self.lease_value()])
+        mids = [m.mid for m in self.locals.values()]
+        if mids:
+            with contextlib.suppress(RedisError, OSError):
+                await self.node.redis.zrem(self.k_members, *mids)
+
+
+def _new_epoch(old: int) -> int:
+    """A client epoch (1..127, one varint byte) other than ``old``."""
+    e = random.randrange(1, 127)
+    return e + 1 if e >= old else e
+
+
+def now_ms() -> int:
+    return int(time.time() * 1000)
