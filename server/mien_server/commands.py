@@ -199,7 +199,9 @@ def register(subparsers: Any) -> None:
         "serve",
         help="serve REST, websockets and the web client",
         description="Serve mien: REST API, websockets and the web client at /. Every "
-        "setting can also come from MIEN_* environment variables.",
+        "setting can also come from MIEN_* environment variables. SIGTERM drains: /readyz "
+        "answers 503, members are closed with 1012, and the process exits 0 within "
+        "MIEN_DRAIN_S (docs/DEPLOY.md); a second signal stops at once.",
     )
     p.add_argument("--host", default=None, help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="port (default 8000)")
