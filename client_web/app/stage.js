@@ -2,8 +2,15 @@
 // display rate (requestAnimationFrame; dt from the frame timestamps) toward the latest
 // target each avatar's owner sent. Tiles are square and whole device pixels; labels are
 // DOM elements laid over the canvas. Bundles load once per avatar id and are cached.
+// Two ways to draw (the same pixels): "grid" (the default) draws the tiles that changed
+// since the last frame with a few instanced draws (gl/grid.js), textures shrunk to what
+// the tiles show, and leaves the others as they are on the canvas; "tiles" (?stage=tiles
+// in the page's URL, for comparison: bench/browser_fps.py) draws every tile alone, every
+// frame, with the single-avatar FaceRenderer.
 import { advance, state } from "../animation.js";
 import { loadBundle } from "../bundle.js";
+import { GridRenderer } from "../gl/grid.js";
+import { settled } from "../gl/gridmath.js";
 import { createContext, FaceRenderer, readPixels } from "../gl/renderer.js";
 
 const MAX_TILE = 320;
@@ -20,8 +27,13 @@ export function targetOf(lib, fields) {
   return [row, fields.gaze_speed ?? lib.gazeSpeed];
 }
 
+/** The drawing path the page's URL asks for: "tiles" with ?stage=tiles, else "grid". */
+export function stagePath(search = globalThis.location?.search ?? "") {
+  return new URLSearchParams(search).get("stage") === "tiles" ? "tiles" : "grid";
+}
+
 export class Stage {
-  constructor(container, face, { fetchFn = fetch } = {}) {
+  constructor(container, face, { fetchFn = fetch, path = stagePath() } = {}) {
     this.face = face;
     this.fetchFn = fetchFn;
     this.el = container;
@@ -31,7 +43,10 @@ export class Stage {
     this.labels.className = "stage-labels";
     container.append(this.canvas, this.labels);
     this.gl = createContext(this.canvas);
-    this.renderer = new FaceRenderer(this.gl, face.mesh, face.shaders);
+    this.path = path;
+    this.renderer = path === "tiles" ? new FaceRenderer(this.gl, face.mesh, face.shaders)
+      : new GridRenderer(this.gl, face.mesh, face.shaders);
+    this.redrawAll = true; // grid: the canvas was resized (cleared), draw every tile
     this.bundles = new Map(); // avatar id -> Promise<gpu avatar>
     this.gpu = new Map(); // avatar id -> gpu avatar, once loaded
     this.tiles = new Map(); // slot -> tile
@@ -41,6 +56,7 @@ export class Stage {
     this.last = null;
     this.frames = 0;
     this.onFrame = null; // (timestamp, drawn tiles) for the test hook
+    this.lastDrawn = 0; // tiles the last frame drew
     this.masking = true; // false: non-masking mode (no eye holes, no pupil layer)
     this.backdrop = true; // false: the faces cut out (no hair, ears or shoulders behind)
     this.loop = this.loop.bind(this);
@@ -141,6 +157,7 @@ export class Stage {
     const stepY = this.tileSize + Math.round((GAP + LABEL) * dpr);
     this.canvas.width = this.cols * stepX - Math.round(GAP * dpr);
     this.canvas.height = rows * stepY - Math.round(GAP * dpr);
+    this.redrawAll = true;
     this.canvas.style.width = `${this.canvas.width / dpr}px`;
     this.canvas.style.height = `${this.canvas.height / dpr}px`;
     this.order.forEach((slot, i) => {
@@ -182,6 +199,7 @@ export class Stage {
   }
 
   draw(dt, ts = performance.now()) {
+    if (this.path === "grid") return this.drawGrid(dt, ts);
     const gl = this.gl;
     const { evaluator, rates } = this.face;
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
@@ -202,6 +220,51 @@ export class Stage {
         clear: false, masking: this.masking, backdrop: this.backdrop,
       });
       drawn.push(slot);
+    }
+    this.lastDrawn = drawn.length;
+    this.frames += 1;
+    this.onFrame?.(ts, drawn);
+  }
+
+  /** The grid path: advance every tile, draw those whose picture changed. */
+  drawGrid(dt, ts) {
+    const gl = this.gl;
+    const { evaluator, rates } = this.face;
+    const grid = this.renderer;
+    const factor = grid.factor;
+    grid.fitTiles(this.tileSize);
+    const all = this.redrawAll || grid.factor !== factor;
+    if (all) {
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      gl.viewport(0, 0, this.canvas.width, this.canvas.height);
+      gl.clearColor(0, 0, 0, 0);
+      gl.clearDepth(1);
+      gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+      this.redrawAll = false;
+    }
+    const view = `${this.masking} ${this.backdrop} ${grid.factor}`;
+    const items = [];
+    const drawn = [];
+    for (const slot of this.order) {
+      const t = this.tiles.get(slot);
+      t.current = advance(t.current, t.target, dt, rates, t.gazeSpeed);
+      const gpu = this.gpu.get(t.avatarId);
+      if (!gpu || !t.rect) continue;
+      const { x, y, size } = t.rect;
+      const key = `${x} ${y} ${size} ${view}`;
+      if (!all && t.drawnGpu === gpu && t.drawnKey === key && settled(t.current, t.drawnRow)) continue;
+      const uvs = gpu.bundle.uvset;
+      const geometry = evaluator.evaluate(t.current, uvs.uv, uvs.ipdUv);
+      items.push({ avatar: gpu, geometry, rect: [x, this.canvas.height - y - size, size] });
+      t.drawnRow = t.current.slice();
+      t.drawnGpu = gpu;
+      t.drawnKey = key;
+      drawn.push(slot);
+    }
+    this.lastDrawn = items.length;
+    if (items.length) {
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      grid.draw(items, this.canvas.width, this.canvas.height, { masking: this.masking, backdrop: this.backdrop });
     }
     this.frames += 1;
     this.onFrame?.(ts, drawn);

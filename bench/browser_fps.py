@@ -1,0 +1,276 @@
+"""Frame rate of the room page in Chromium (SwiftShader, as the browser tests run it) at
+1280×800 while bots drive every avatar with the ``continuous`` script (every tracked field
+changes every tick, 30 Hz), for the web client's two ways of drawing the room, side by
+side in the same run: ``tiles`` (``?stage=tiles``: every tile drawn alone every frame) and
+``grid`` (the default: instanced draws of the tiles that changed, textures shrunk to the
+tiles' size). A real ``mien serve`` (store seeded with fitted synthetic faces), one bot
+connection driving all N avatars, the page a watcher (join token without avatars).
+Per path and N it prints: fps (median of 1 s windows of requestAnimationFrame callbacks),
+p95 frame time (rAF interval), stalls (intervals > 250 ms), and the page's main-thread
+busy share (Chrome's Performance.getMetrics TaskDuration over the window).
+Usage: ``python bench/browser_fps.py [--avatars 20 50] [--seconds 10] [--paths tiles grid]
+[--shots DIR]`` (``--shots`` saves a 1280×800 screenshot per path and N)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import itertools
+import json
+import os
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "e2e"))
+
+from browser_helpers import (  # noqa: E402
+    SECRET,
+    ServerProcess,
+    launch_browser,
+    playwright_or_skip,
+)
+
+FACES = 5  # distinct synthetic faces, cycled over the avatars
+TICK_HZ = 30.0
+
+# rAF timestamps into window.__fps (installed before the page's scripts run)
+RAF_PROBE = """window.__fps = []; (function tick(ts) { window.__fps.push(ts);
+  if (window.__fps.length > 100000) window.__fps.splice(0, 50000);
+  requestAnimationFrame(tick); })(performance.now());"""
+
+
+async def seed(data_dir: Path, n: int) -> tuple[str, list[str]]:
+    """One room and ``n`` avatars (FACES fitted faces, cycled) in the store of a server
+    about to start; -> (room id, avatar ids)."""
+    from mien_client.bot import synthetic_photo
+    from mien_face.fit import fit_photo
+    from mien_server.routers import images
+    from mien_server.settings import Settings
+    from mien_server.store import Store
+
+    fitted = []
+    for k in range(FACES):
+        png, pupils, closed = synthetic_photo(k)
+        bundle = await asyncio.to_thread(fit_photo, png, pupils, eyes_closed=closed, name=f"f{k}")
+        fitted.append(await asyncio.to_thread(images.fitted, bundle))
+    store = Store(Settings(data_dir=data_dir, secret=SECRET).db_url())
+    await store.open()
+    try:
+        room, _ = await store.create_room("fps", 5000)
+        ids = []
+        for i in range(n):
+            f = fitted[i % FACES]
+            rec, _ = await store.create_avatar(
+                f"bot{i}", f.files, uvset=f.uvset, meta=f.meta, texture_size=f.texture_size
+            )
+            ids.append(rec.id)
+    finally:
+        await store.close()
+    return room.id, ids
+
+
+class Bots:
+    """One websocket driving every avatar of the room with the continuous script."""
+
+    def __init__(self, url: str, room: str, avatars: list[str]) -> None:
+        from websockets.sync.client import connect
+
+        from mien_protocol.codec import PROTOCOL_VERSION, decode_control, encode_control
+        from mien_protocol.messages import Hello, Roster
+        from mien_server import auth
+
+        token = auth.sign(SECRET, "join", room, avatars, ttl_s=3600.0)
+        self.ws = connect(url.replace("http", "ws", 1) + f"/ws?token={token}", max_size=None)
+        self.ws.send(encode_control(Hello(PROTOCOL_VERSION, token)))
+        self.slots: list[int] = []
+        deadline = time.monotonic() + 30
+        while len(self.slots) < len(avatars) and time.monotonic() < deadline:
+            msg = self.ws.recv(timeout=10)
+            if isinstance(msg, str):
+                r = decode_control(msg)
+                if isinstance(r, Roster) and r.driven:
+                    self.slots = list(r.driven)
+        if len(self.slots) < len(avatars):
+            raise RuntimeError(f"the bots drive {len(self.slots)} of {len(avatars)} avatars")
+        self.stop = threading.Event()
+        threading.Thread(target=self._drain, daemon=True).start()
+        self.sender = threading.Thread(target=self._drive, daemon=True)
+        self.sender.start()
+
+    def _drain(self) -> None:
+        try:
+            for _ in self.ws:
+                pass
+        except Exception:
+            pass
+
+    def _drive(self) -> None:
+        from mien_client.scripts import continuous
+        from mien_protocol.codec import encode
+        from mien_protocol.messages import StateUpdate
+
+        scripts = [continuous(seed=s, tick_hz=TICK_HZ) for s in range(len(self.slots))]
+        t0 = time.monotonic()
+        k = 0
+        while not self.stop.is_set():
+            for slot, script in zip(self.slots, scripts, strict=True):
+                self.ws.send(encode(StateUpdate(slot, next(script).fields)))
+            k += 1
+            wait = t0 + k / TICK_HZ - time.monotonic()
+            if wait > 0:
+                self.stop.wait(wait)
+            elif wait < -1:  # fell a second behind (a loaded machine): skip ahead
+                t0, k = time.monotonic(), 0
+
+    def close(self) -> None:
+        self.stop.set()
+        self.sender.join(5)
+        self.ws.close()
+
+
+def wait_drawn(page: Any, n: int, logs: list[str]) -> None:
+    deadline = time.monotonic() + 120
+    while True:
+        got = page.evaluate(
+            """(() => { try { const m = mienTest.members();
+            return m.filter((x) => x.drawn).length; } catch { return -1; } })()"""
+        )
+        if got == n:
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{got} of {n} faces drawn after 120 s; page log: {logs[-10:]}")
+        time.sleep(0.25)
+
+
+def measure(browser: Any, url: str, n: int, seconds: float, shot: Path | None) -> dict[str, Any]:
+    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    context.add_init_script(RAF_PROBE)
+    page = context.new_page()
+    logs: list[str] = []
+    page.on("console", lambda m: logs.append(f"{m.type}: {m.text}"))
+    page.on("pageerror", lambda e: logs.append(f"pageerror: {e}"))
+    try:
+        page.goto(url)
+        wait_drawn(page, n, logs)
+        time.sleep(2.0)  # past the joins' layout and texture uploads
+        cdp = context.new_cdp_session(page)
+        cdp.send("Performance.enable")
+
+        def busy() -> float:
+            m = {x["name"]: x["value"] for x in cdp.send("Performance.getMetrics")["metrics"]}
+            return float(m["TaskDuration"])
+
+        start = page.evaluate("window.__fps.length")
+        b0, w0 = busy(), time.monotonic()
+        time.sleep(seconds)
+        b1, w1 = busy(), time.monotonic()
+        ts: list[float] = page.evaluate(f"window.__fps.slice({start})")
+        path = page.evaluate("mienTest.view().stage.path")
+        tile = page.evaluate("mienTest.tileSize()")
+        if shot is not None:
+            page.screenshot(path=str(shot))
+    finally:
+        context.close()
+    gaps = [b - a for a, b in itertools.pairwise(ts)]
+    starts = range(int(ts[0]), int(ts[-1]) - 999, 1000)
+    windows = [sum(1 for t in ts if a <= t < a + 1000) for a in starts]
+    gaps.sort()
+    return {
+        "path": path,
+        "tile_px": tile,
+        "fps_median": statistics.median(windows) if windows else len(ts) / seconds,
+        "p95_ms": gaps[int(0.95 * (len(gaps) - 1))] if gaps else float("nan"),
+        "stalls": sum(1 for g in gaps if g > 250),
+        "busy_pct": 100 * (b1 - b0) / (w1 - w0),
+        "frames": len(ts),
+    }
+
+
+def server(data_dir: Path, n: int) -> ServerProcess:
+    """``mien serve`` on the seeded store; the bots' one connection may send N avatars'
+    updates (the per-connection rate limit is per avatar: 90/s each, as mien loadtest)."""
+    os.environ["MIEN_RATE_PER_S"] = str(90 * n)
+    os.environ["MIEN_RATE_BURST"] = str(120 * n)
+    srv = ServerProcess(data_dir, tick_hz=TICK_HZ)
+    srv.start(timeout_s=60)
+    return srv
+
+
+def off_loop(coro: Any) -> Any:
+    """asyncio.run on a thread of its own (Playwright's sync API holds this one's loop)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as ex:
+        return ex.submit(asyncio.run, coro).result()
+
+
+def run_room(
+    browser: Any, n: int, paths: list[str], seconds: float, shots: Path | None
+) -> list[dict[str, Any]]:
+    """One server and room of ``n`` bot-driven avatars; each path measured in turn."""
+    from mien_server import auth
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="mien-fps-") as tmp:
+        room, ids = off_loop(seed(Path(tmp), n))
+        srv = server(Path(tmp), n)
+        bots = None
+        try:
+            bots = Bots(srv.url, room, ids)
+            watch = auth.sign(SECRET, "join", room, [], ttl_s=3600.0)
+            for path in paths:
+                q = "?stage=tiles" if path == "tiles" else ""
+                url = f"{srv.url}/{q}#room={room}&token={watch}"
+                shot = shots / f"room-{n}-{path}.png" if shots else None
+                r = measure(browser, url, n, seconds, shot)
+                r["avatars"] = n
+                rows.append(r)
+                print(
+                    f"N={n:3d} {r['path']:5s} tile {r['tile_px']:3d}px: "
+                    f"{r['fps_median']:5.1f} fps median, p95 frame {r['p95_ms']:6.1f} ms, "
+                    f"stalls>250ms {r['stalls']:2d}, main thread {r['busy_pct']:4.1f} % busy "
+                    f"({r['frames']} frames)",
+                    flush=True,
+                )
+        finally:
+            if bots is not None:
+                bots.close()
+            srv.stop()
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--avatars", type=int, nargs="+", default=[20, 50])
+    ap.add_argument("--seconds", type=float, default=10.0, help="measured window per path")
+    ap.add_argument("--paths", nargs="+", default=["tiles", "grid"], choices=["tiles", "grid"])
+    ap.add_argument("--shots", type=Path, help="save a screenshot per path and N here")
+    ap.add_argument("--json", type=Path, help="also write the rows as JSON")
+    args = ap.parse_args()
+    if any(not 1 <= n <= 200 for n in args.avatars):
+        ap.error("--avatars: 1..200")
+    if not 1 <= args.seconds <= 120:
+        ap.error("--seconds: 1..120")
+    if args.shots:
+        args.shots.mkdir(parents=True, exist_ok=True)
+    rows = []
+    sync_playwright = playwright_or_skip()
+    with sync_playwright() as p:
+        browser = launch_browser(p)
+        try:
+            for n in args.avatars:
+                rows += run_room(browser, n, args.paths, args.seconds, args.shots)
+        finally:
+            browser.close()
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
