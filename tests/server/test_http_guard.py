@@ -311,12 +311,16 @@ def test_ulimit_1024_and_1100_sockets_from_one_address(low_ulimit: Serve) -> Non
     log_before = low_ulimit.log_bytes()
     socks = open_sockets(low_ulimit.port, 1100, source="127.0.0.3")
     try:
-        closed, got = wait_closed(socks, 1.0)
-        # the per-address cap (64, like websockets') holds; the rest are refused at once
-        assert len(closed) >= 1100 - 64, len(closed)
-        refused = [s for s in socks if got[s].startswith(b"HTTP/1.1 429 ")]
-        assert refused and b"too many connections from 127.0.0.3" in got[refused[0]]
+        # while they are open another address is served at once
         assert healthz_from(low_ulimit.port, "127.0.0.2", 5) < 1.5
+        closed, got = wait_closed(socks, HEAD_S + 8)
+        assert len(closed) == 1100
+        # the per-address cap (64, like websockets') holds: the rest were refused (429),
+        # the 64 held closed quietly at the head deadline
+        refused = [s for s in socks if got[s].startswith(b"HTTP/1.1 429 ")]
+        assert len(refused) >= 1100 - 64, len(refused)
+        assert b"too many connections from 127.0.0.3: at most 64" in got[refused[0]]
+        assert sum(1 for s in socks if got[s] == b"") <= 64
     finally:
         close_all(socks)
     grown = low_ulimit.log_bytes() - log_before
