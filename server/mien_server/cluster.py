@@ -201,6 +201,17 @@ def record(slot: int, block: bytes) -> bytes:
     return _REC.pack(slot, len(block)) + block
 
 
+_BACKGROUND: set[asyncio.Task[Any]] = set()
+
+
+def spawn(coro: Any) -> asyncio.Task[Any]:
+    """A background task, referenced until done (the loop keeps only weak references)."""
+    task = asyncio.get_running_loop().create_task(coro)
+    _BACKGROUND.add(task)
+    task.add_done_callback(_BACKGROUND.discard)
+    return task
+
+
 def node_name() -> str:
     host = socket.gethostname().replace("#", "-")[:40]
     return f"{host}-{os.getpid()}-{random.getrandbits(24):06x}"
@@ -274,12 +285,12 @@ class Node:
         """Subscribe to (``cr`` given) or unsubscribe from ``channel``."""
         if cr is None:
             if self.channels.pop(channel, None) is not None and self.ps is not None:
-                asyncio.get_running_loop().create_task(self._call("unsubscribe", channel))
+                spawn(self._call("unsubscribe", channel))
         else:
             had = channel in self.channels
             self.channels[channel] = (cr, kind)
             if not had and self.ps is not None:
-                asyncio.get_running_loop().create_task(self._call("subscribe", channel))
+                spawn(self._call("subscribe", channel))
 
     async def _call(self, what: str, channel: bytes) -> None:
         ps = self.ps
@@ -571,7 +582,7 @@ class ClusterRoom:
         """The pub/sub connection came back: messages may be lost. An owner starts a new
         ownership (token and epoch: every member resyncs); a follower re-registers."""
         if self.owner:
-            self.loop.create_task(self._new_ownership())
+            spawn(self._new_ownership())
         else:
             for local in self.locals.values():
                 local.live = False
@@ -620,7 +631,7 @@ class ClusterRoom:
         if self.owner:
             slots, displaced = room.join(conn, avatars, version)
             self._register(local, slots)
-            self.loop.create_task(self._beat_now())
+            spawn(self._beat_now())
             return slots, displaced
         fut: asyncio.Future[tuple[int, ...]] = self.loop.create_future()
         self.joining[local.mid] = fut
@@ -654,7 +665,7 @@ class ClusterRoom:
     def _forget(self, local: Local) -> None:
         self.locals.pop(local.conn, None)
         self.by_mid.pop(local.mid, None)
-        self.loop.create_task(self._zrem(local.mid))
+        spawn(self._zrem(local.mid))
 
     async def beat(self) -> None:
         """Write our members' presence (scored by expiry)."""
@@ -705,7 +716,7 @@ class ClusterRoom:
 
     def rt_close(self, conn: Connection, code: int, reason: str) -> None:
         self.rr.rt.count_close(code)
-        self.loop.create_task(conn.close(code, reason))
+        spawn(conn.close(code, reason))
 
     # -- follower: uplink --------------------------------------------------------------------
 
@@ -1037,7 +1048,7 @@ class ClusterRoom:
         if self.node.rooms.get(self.id) is self:
             del self.node.rooms[self.id]
         if self.owner:
-            self.loop.create_task(self.release())
+            spawn(self.release())
 
     async def release(self) -> None:
         if self.owner:
@@ -1058,3 +1069,125 @@ def _new_epoch(old: int) -> int:
 
 def now_ms() -> int:
     return int(time.time() * 1000)
+
+
+class NaiveBackplane:
+    """The naive design, kept runnable to measure against (``MIEN_CLUSTER_DESIGN=naive``,
+    bench/cluster_bench.py): backplane.py's "every node publishes", on Redis. Each node
+    runs its own Room (its own slots, epoch and frames) and publishes every event, each
+    state update as its own message, on the room's channel; every other node applies it
+    and encodes its own frames. A node new to a room asks the others to announce their
+    avatars again (what it missed). No owner, no presence, no fencing: for figures only."""
+
+    def __init__(self, url: str, name: str | None = None) -> None:
+        self.name = name or node_name()
+        self.redis: Any = aioredis.Redis.from_url(url, socket_connect_timeout=1.0)
+        self.handlers: dict[str, Any] = {}
+        self.queue: list[tuple[str, bytes]] = []
+        self.wake = asyncio.Event()
+        # what this node announced per room: avatar id -> (assets, latest state block)
+        self.mine: dict[str, dict[str, tuple[tuple[tuple[str, str], ...], bytes]]] = {}
+        self.tasks: list[asyncio.Task[None]] = []
+        self.ps: Any = None
+
+    async def start(self) -> None:
+        self.ps = self.redis.pubsub(ignore_subscribe_messages=True)
+        await self.ps.subscribe(f"mien:naive-node:{self.name}")
+        self.tasks = [asyncio.create_task(self._read()), asyncio.create_task(self._write())]
+
+    async def stop(self) -> None:
+        for t in self.tasks:
+            t.cancel()
+        for t in self.tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        with contextlib.suppress(Exception):
+            await self.redis.aclose()
+
+    def _send(self, room: str, kind: bytes, avatar: str, body: bytes) -> None:
+        head = kind + len(self.name).to_bytes(1, "big") + self.name.encode()
+        data = head + len(avatar).to_bytes(1, "big") + avatar.encode() + body
+        self.queue.append((f"mien:naive:{{{room}}}", data))
+        self.wake.set()
+
+    def publish(self, node: str, room: str, event: Any) -> None:
+        from .backplane import AvatarJoined, AvatarLeft, AvatarState
+
+        mine = self.mine.setdefault(room, {})
+        if isinstance(event, AvatarState):
+            block = blocks.block_of(event.fields)
+            held = mine.get(event.avatar_id)
+            if held is not None:
+                mine[event.avatar_id] = (held[0], blocks.merge(held[1], block))
+            self._send(room, b"S", event.avatar_id, block)
+        elif isinstance(event, AvatarJoined):
+            mine[event.avatar_id] = (event.assets, blocks.DEFAULT_BLOCK)
+            self._send(room, b"J", event.avatar_id, json.dumps(event.assets).encode())
+        elif isinstance(event, AvatarLeft):
+            mine.pop(event.avatar_id, None)
+            self._send(room, b"L", event.avatar_id, b"")
+
+    def has_peers(self, node: str, room: str) -> bool:
+        return room in self.handlers
+
+    def subscribe(self, node: str, room: str, handler: Any) -> Any:
+        self.handlers[room] = handler
+        channel = f"mien:naive:{{{room}}}"
+        spawn(self._join(room, channel))
+
+        def unsubscribe() -> None:
+            if self.handlers.get(room) is handler:
+                del self.handlers[room]
+                self.mine.pop(room, None)
+                spawn(self.ps.unsubscribe(channel))
+
+        return unsubscribe
+
+    async def _join(self, room: str, channel: str) -> None:
+        await self.ps.subscribe(channel)
+        self._send(room, b"H", "-", b"")  # the others announce their avatars again
+
+    async def _write(self) -> None:
+        while True:
+            await self.wake.wait()
+            self.wake.clear()
+            batch, self.queue = self.queue, []
+            if batch:  # one PUBLISH per event, pipelined
+                async with self.redis.pipeline(transaction=False) as pipe:
+                    for channel, data in batch:
+                        pipe.publish(channel, data)
+                    with contextlib.suppress(RedisError, OSError):
+                        await pipe.execute()
+
+    async def _read(self) -> None:
+        from .backplane import AvatarJoined, AvatarLeft, AvatarState
+
+        while True:
+            msg = await self.ps.get_message(timeout=1.0)
+            if msg is None or msg.get("type") != "message":
+                continue
+            data: bytes = msg["data"]
+            kind = data[:1]
+            n = data[1]
+            sender = data[2 : 2 + n].decode()
+            pos = 2 + n
+            m = data[pos]
+            avatar = data[pos + 1 : pos + 1 + m].decode()
+            body = data[pos + 1 + m :]
+            if sender == self.name:
+                continue
+            room = msg["channel"].decode()[len("mien:naive:{") : -1]
+            handler = self.handlers.get(room)
+            if handler is None:
+                continue
+            if kind == b"S":
+                handler(AvatarState(avatar, blocks.fields_of(body)))
+            elif kind == b"J":
+                assets = tuple((str(k), str(v)) for k, v in json.loads(body))
+                handler(AvatarJoined(avatar, assets))
+            elif kind == b"L":
+                handler(AvatarLeft(avatar))
+            elif kind == b"H":
+                for a, (assets, block) in self.mine.get(room, {}).items():
+                    self._send(room, b"J", a, json.dumps(assets).encode())
+                    self._send(room, b"S", a, block)

@@ -73,7 +73,7 @@ from .settings import Settings
 from .ws import PROTOCOL_KEY, REFUSAL, Connection
 
 if TYPE_CHECKING:
-    from .cluster import ClusterRoom, Node
+    from .cluster import ClusterRoom, NaiveBackplane, Node
 
 __all__ = ["Realtime", "Refusal", "WsEndpoint"]
 
@@ -508,6 +508,7 @@ class Realtime:
         self.node = node
         self.backplane: Backplane = backplane if backplane is not None else InProcessBackplane()
         self.cluster: Node | None = None  # rooms across nodes (MIEN_REDIS_URL), from start
+        self._naive: NaiveBackplane | None = None  # MIEN_CLUSTER_DESIGN=naive (bench only)
         self.metrics = Metrics()
         self.counter = ConnectionCounter(
             settings.max_connections_per_client, settings.max_connections
@@ -529,7 +530,14 @@ class Realtime:
 
     async def start(self) -> None:
         self._closing = False
-        if self.settings.redis_url and self.cluster is None:
+        if self.settings.redis_url and self.settings.cluster_design == "naive":
+            from .cluster import NaiveBackplane  # bench/cluster_bench.py's comparison
+
+            naive = NaiveBackplane(self.settings.redis_url, self.settings.node_name)
+            await naive.start()
+            self.backplane = naive
+            self._naive = naive
+        elif self.settings.redis_url and self.cluster is None:
             from .cluster import Node  # redis is imported only by a clustered node
 
             self.cluster = Node(self.settings, self.settings.redis_url, self.settings.node_name)
@@ -551,6 +559,9 @@ class Realtime:
         if self.cluster is not None:
             await self.cluster.stop()
             self.cluster = None
+        if self._naive is not None:
+            await self._naive.stop()
+            self._naive = None
         for rr in list(self.rooms.values()):
             rr.close()
         self.rooms.clear()

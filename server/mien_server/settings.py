@@ -5,6 +5,7 @@ room fan-out, anyone may create rooms and avatars (as with a meeting link)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -78,6 +79,8 @@ class Settings(BaseSettings):
     node_name: str | None = None  # this node's name in Redis; default host-pid-random
     cluster_lease_s: float = Field(default=2.5, gt=0.5)  # a room owner's lease (renewed 1/s)
     presence_ttl_s: float = Field(default=1.5, gt=0.5)  # a member of a dead node leaves then
+    # "owner" (the design); "naive": every node publishes every update (bench only)
+    cluster_design: Literal["owner", "naive"] = "owner"
     # SIGTERM drains (docs/DEPLOY.md): /readyz answers 503, new joins are refused, live
     # websockets close with 1012 and the process exits 0, all within drain_s seconds
     drain_s: float = Field(default=10.0, gt=0)

@@ -23,6 +23,7 @@ from typing import Any
 import httpx
 import pytest
 from websockets.asyncio.client import ClientConnection, connect
+from websockets.exceptions import ConnectionClosed
 
 from mien_loadtest.wire import counter_gaze, gaze_counter
 from mien_protocol.codec import decode, decode_control, encode, encode_control
@@ -244,7 +245,11 @@ class Member:
         self.ws = await connect(
             f"{self.url}/ws?token={self.token}", open_timeout=timeout, max_queue=None
         )
-        await self.ws.send(encode_control(Hello(self.version, self.token)))
+        try:
+            await self.ws.send(encode_control(Hello(self.version, self.token)))
+        except ConnectionClosed as exc:  # refused at once (room full, ...)
+            self.closed = exc.rcvd.code if exc.rcvd is not None else -1
+            raise RuntimeError(f"{self.name}: closed {self.closed} while joining") from exc
         self.tasks = [asyncio.create_task(self._read()), asyncio.create_task(self._drive())]
         deadline = time.monotonic() + timeout
         while not self.synced:
