@@ -12,7 +12,7 @@ x-mien: &mien
     dockerfile: docker/Dockerfile
   environment: &mien-env
     MIEN_DATABASE_URL: postgresql+asyncpg://mien:${POSTGRES_PASSWORD:-mien}@postgres:5432/mien
-    # MIEN_REDIS_URL: redis://redis:6379/0   (rooms across nodes: set once cluster.py lands)
+    MIEN_REDIS_URL: redis://redis:6379/0
     MIEN_PUBLIC_URL: ${MIEN_PUBLIC_URL:-http://localhost:8000}
     MIEN_SECRET: ${MIEN_SECRET:-}
     # X-Forwarded-For is believed from haproxy only (its fixed address below)
