@@ -1,15 +1,17 @@
 """Run schemathesis against a real ``mien serve`` and its /openapi.json.
 
-    .venv/bin/python bench/schemathesis_run.py [--max-examples N] [extra st options]
+    .venv/bin/python bench/schemathesis_run.py [--mode default|api-key|both]
+        [--max-examples N] [--max-time S] [extra st options]
 
-Starts ``mien serve`` on a free port with a fresh data folder and ``MIEN_API_KEY`` set
-(so the declared API-key security is really enforced and checked), runs ``st run`` with
-every check except ``positive_data_acceptance``, and exits with schemathesis' status.
-
-Why that one check is off: it expects any schema-valid request to succeed, but a
-schema-valid avatar upload is any bytes with any ``pupils`` string, and the server rightly
-refuses a photo that is not a face image or pupils that are not four numbers inside it
-(422 with the reason). The schema cannot say "a PNG with a face at these pixels"."""
+Starts ``mien serve`` on a free port with a fresh data folder — as configured by default
+(no API key), or with ``MIEN_API_KEY`` set and sent (so the declared API-key security is
+enforced and checked), or one after the other (``both``, the default) — and runs ``st run
+--checks all`` with no check excluded, the project's configuration
+(bench/schemathesis.toml: the 422s a face photo may rightly get) and hooks
+(bench/schemathesis_hooks.py: real face photos for the photo fields). The document's
+OpenAPI links (server/mien_server/openapi_doc.py) take the stateful phase from a created
+avatar or room to the routes its owner token or room key opens. Exits non-zero when
+schemathesis does."""
 
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from pathlib import Path
 import httpx
 
 API_KEY = "schemathesis-key"
+HERE = Path(__file__).resolve().parent
 
 
 def free_port() -> int:
@@ -35,7 +38,7 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def wait_ready(url: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> None:
+def wait_ready(url: str, proc: subprocess.Popen[bytes], timeout: float = 120.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
@@ -47,9 +50,63 @@ def wait_ready(url: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -
     raise SystemExit("mien serve did not become ready")
 
 
+def run_once(st: str, api_key: str | None, args: argparse.Namespace, extra: list[str]) -> int:
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    with tempfile.TemporaryDirectory(prefix="mien-st-") as data:
+        env = {k: v for k, v in os.environ.items() if k != "MIEN_API_KEY"}
+        if api_key:
+            env["MIEN_API_KEY"] = api_key
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mien_cli", "serve", "--port", str(port), "--data", data],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        try:
+            wait_ready(url, proc)
+            cmd = [
+                st,
+                "--config-file",
+                str(HERE / "schemathesis.toml"),
+                "run",
+                f"{url}/openapi.json",
+                "--checks",
+                "all",
+                "--max-examples",
+                str(args.max_examples),
+                "--workers",
+                args.workers,
+                # a fit of a real photo takes a few seconds, more on a busy machine
+                "--request-timeout",
+                "60",
+                *(["--max-time", str(args.max_time)] if args.max_time else []),
+                *(["-H", f"X-API-Key: {api_key}"] if api_key else []),
+                *extra,
+            ]
+            print(
+                f"== {'MIEN_API_KEY set' if api_key else 'default server (no API key)'}: "
+                f"{' '.join(cmd[1:])}",
+                flush=True,
+            )
+            hooks_env = {**os.environ, "SCHEMATHESIS_HOOKS": "schemathesis_hooks"}
+            hooks_env["PYTHONPATH"] = os.pathsep.join(
+                p for p in (str(HERE), os.environ.get("PYTHONPATH", "")) if p
+            )
+            return subprocess.call(cmd, env=hooks_env)
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--mode", choices=("default", "api-key", "both"), default="both")
     ap.add_argument("--max-examples", type=int, default=50)
+    ap.add_argument("--max-time", type=int, default=None, help="seconds per server run")
     # One worker: with two, schemathesis parses lambda sources (through Hypothesis) in two
     # threads at once, and CPython 3.11 before 3.11.8 shares the AST constructor's recursion
     # counter between threads (python/cpython#106905): "AST constructor recursion depth
@@ -61,39 +118,11 @@ def main(argv: list[str] | None = None) -> int:
     if st is None:
         print("schemathesis is not installed (pip install schemathesis)", file=sys.stderr)
         return 2
-    port = free_port()
-    url = f"http://127.0.0.1:{port}"
-    with tempfile.TemporaryDirectory(prefix="mien-st-") as data:
-        env = {**os.environ, "MIEN_API_KEY": API_KEY}
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "mien_cli", "serve", "--port", str(port), "--data", data],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        try:
-            wait_ready(url, proc)
-            cmd = [
-                st,
-                "run",
-                f"{url}/openapi.json",
-                "--max-examples",
-                str(args.max_examples),
-                "--workers",
-                args.workers,
-                "-H",
-                f"X-API-Key: {API_KEY}",
-                "--exclude-checks",
-                "positive_data_acceptance",
-                *extra,
-            ]
-            return subprocess.call(cmd)
-        finally:
-            proc.terminate()
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+    keys = {"default": [None], "api-key": [API_KEY], "both": [None, API_KEY]}[args.mode]
+    status = 0
+    for key in keys:
+        status = run_once(st, key, args, extra) or status
+    return status
 
 
 if __name__ == "__main__":

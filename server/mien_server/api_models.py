@@ -4,11 +4,23 @@ OpenAPI publishes; the table models live in ``store.tables`` and never leave the
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 NAME = Field(min_length=1, max_length=64)
+
+
+def _integral(value: Any) -> Any:
+    # JSON Schema's "integer" is any number with no fraction (128139.0 is one); strict
+    # models would refuse it, and a string or a bool stays refused
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+# An integer in a JSON body, as JSON Schema means it (see _integral).
+JsonInt = Annotated[int, BeforeValidator(_integral)]
 EXPRESSION_NAME = r"^[a-z][a-z0-9_-]{0,31}$"
 
 
@@ -74,7 +86,7 @@ class RoomIn(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
     name: str = NAME
-    max_members: int | None = Field(default=None, ge=1, le=255)
+    max_members: JsonInt | None = Field(default=None, ge=1, le=255)
 
 
 class Room(BaseModel):
@@ -111,7 +123,9 @@ class TokenRequest(BaseModel):
     avatars: list[AvatarClaim] = Field(
         default_factory=list, max_length=255, description="avatars the holder will drive"
     )
-    ttl_s: int | None = Field(default=None, ge=1, description="lifetime, capped by the server")
+    ttl_s: JsonInt | None = Field(
+        default=None, ge=1, description="lifetime in seconds, capped by the server"
+    )
     invite: str | None = Field(
         default=None, max_length=2048, description="an invite token instead of X-Room-Key"
     )

@@ -26,7 +26,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 import mien_face.render
 from mien_face.errors import FaceError
 from mien_protocol.data import face_dir
-from mien_server import auth
+from mien_server import auth, openapi_doc
 from mien_server.deps import Services
 from mien_server.drain import Readiness
 from mien_server.errors import STATUS_CODES, BodyTooLarge, MienError
@@ -233,6 +233,7 @@ def create_app(settings: Settings) -> FastAPI:
         "over websockets",
         lifespan=lifespan,
     )
+    openapi_doc.install(app, settings)  # security as configured, links (openapi_doc.py)
     app.state.services = Services(
         settings=settings, store=store, work_slots=asyncio.Semaphore(WORK_SLOTS)
     )

@@ -21,7 +21,7 @@ from typing import Any
 
 import uvicorn
 
-from mien_server import redact
+from mien_server import http_guard, redact
 from mien_server.app import create_app
 from mien_server.drain import drain
 from mien_server.settings import Settings
@@ -34,11 +34,14 @@ def uvicorn_config(settings: Settings, *, log_level: str = "info", **extra: Any)
     off (it doubles CPU and saves nothing on small binary frames), frame cap and pings;
     the HTTP guards (http_guard.py); and no token in any log line (redact.py)."""
     redact.install()
+    app = create_app(settings)
+    options = uvicorn_options(settings)
+    http_guard.attach(app, options)  # the guards' counts on /metrics
     return uvicorn.Config(
-        create_app(settings),
+        app,
         host=settings.host,
         port=settings.port,
-        **uvicorn_options(settings),
+        **options,
         timeout_graceful_shutdown=5,
         log_level=log_level,
         **extra,

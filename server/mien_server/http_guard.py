@@ -29,8 +29,10 @@ re-arming a retry for each: at ``ulimit -n 1024`` that wrote 196 MB of log in 10
 it backs off, new connections wait in the kernel's backlog, and are served as soon as the
 deadlines above have freed descriptors.
 
-Drops and refusals are counted (``HttpGuard.dropped``) and logged rate-limited too, so an
-attack writes a few lines, not one per socket."""
+Drops and refusals are counted (``HttpGuard.dropped``; on /metrics as
+``mien_http_dropped_total{reason}``, with ``mien_http_accept_failures_total`` and
+``mien_http_connections``) and logged rate-limited too, so an attack writes a few lines,
+not one per socket."""
 
 from __future__ import annotations
 
@@ -41,10 +43,11 @@ import logging
 import socket
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import h11
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from .forwarded import TrustedProxies
@@ -125,6 +128,27 @@ class HttpGuard:
                 "(MIEN_MAX_HTTP_CONNECTIONS_PER_CLIENT)",
             ),
         }
+
+    def collect(self) -> Iterator[Metric]:
+        """Prometheus (``attach`` registers the guard with the app's /metrics)."""
+        dropped = CounterMetricFamily(
+            "mien_http_dropped",
+            "HTTP connections the guards closed or refused, by reason",
+            labels=["reason"],
+        )
+        for reason in self.logs:
+            dropped.add_metric([reason], float(self.dropped[reason]))
+        yield dropped
+        yield CounterMetricFamily(
+            "mien_http_accept_failures",
+            "accept() calls that failed for want of descriptors (then accepts pause)",
+            value=float(GuardedEventLoop.accept_failures),
+        )
+        yield GaugeMetricFamily(
+            "mien_http_connections",
+            "HTTP connections open and counted per address (not yet websockets)",
+            value=float(sum(self.by_address.values())),
+        )
 
     def note(self, reason: str, detail: str = "") -> None:
         self.dropped[reason] += 1
@@ -410,6 +434,20 @@ def guard_hook_problems() -> list[str]:
         if "sock.accept()" not in inspect.getsource(base._accept_connection):  # type: ignore[attr-defined]
             problems.append("asyncio's _accept_connection no longer calls sock.accept()")
     return problems
+
+
+def attach(app: Any, options: dict[str, Any]) -> HttpGuard | None:
+    """Put the guard that ``options`` (``uvicorn_options``) carries on ``app``: as
+    ``app.state.http_guard``, and its counts on the app's /metrics (the realtime side's
+    registry). None when the guards are off."""
+    guard = getattr(options.get("http"), "guard", None)
+    if not isinstance(guard, HttpGuard):
+        return None
+    app.state.http_guard = guard
+    rt = getattr(app.state, "realtime", None)
+    if rt is not None:
+        rt.metrics.registry.register(guard)
+    return guard
 
 
 def uvicorn_options(settings: Settings) -> dict[str, Any]:

@@ -160,6 +160,15 @@ def healthz_from(port: int, source: str, timeout: float) -> float:
     return time.monotonic() - start
 
 
+def metric(srv: Serve, name: str) -> float:
+    """One sample from the server's /metrics, e.g. 'mien_http_dropped_total{reason="x"}'."""
+    text = httpx.get(srv.url + "/metrics", timeout=10).text
+    for line in text.splitlines():
+        if line.startswith(name + " "):
+            return float(line.split()[-1])
+    raise AssertionError(f"{name} not in /metrics:\n{text[:2000]}")
+
+
 def close_all(socks: list[socket.socket]) -> None:
     for s in socks:
         s.close()
@@ -238,6 +247,7 @@ def test_a_thousand_unfinished_heads_are_dropped_at_the_deadline(guarded: Serve)
     finally:
         close_all(socks)
     assert healthz_from(guarded.port, "127.0.0.1", 5) < 2
+    assert metric(guarded, 'mien_http_dropped_total{reason="head_timeout"}') >= 1000
     text = guarded.log_text()
     assert "request head took over 1.5 s" in text
     assert text.count("request head took over") <= 3  # rate-limited, with a count
@@ -268,6 +278,7 @@ def test_fifty_trickling_posts_are_dropped(guarded: Serve) -> None:
             assert b"request body did not arrive in time" in got[s]
     finally:
         close_all(socks)
+    assert metric(guarded, 'mien_http_dropped_total{reason="body_timeout"}') >= 50
     text = guarded.log_text()
     assert "Traceback" not in text and "Exception in ASGI" not in text
     assert '"POST /api/rooms HTTP/1.1" 408' in text  # the access log says what happened
@@ -321,6 +332,7 @@ def test_ulimit_1024_and_1100_sockets_from_one_address(low_ulimit: Serve) -> Non
         assert len(refused) >= 1100 - 64, len(refused)
         assert b"too many connections from 127.0.0.3: at most 64" in got[refused[0]]
         assert sum(1 for s in socks if got[s] == b"") <= 64
+        assert metric(low_ulimit, 'mien_http_dropped_total{reason="per_address"}') >= 1036
     finally:
         close_all(socks)
     grown = low_ulimit.log_bytes() - log_before
@@ -344,6 +356,7 @@ def test_ulimit_1024_out_of_descriptors(low_ulimit: Serve) -> None:
     finally:
         close_all(socks)
     assert healthz_from(low_ulimit.port, "127.0.0.2", 5) < 1.5
+    assert metric(low_ulimit, "mien_http_accept_failures_total") >= 1
     text = low_ulimit.log_text()
     assert "accept() failed for want of descriptors" in text, text[-3000:]
     assert "Too many open files" in text
