@@ -34,7 +34,8 @@ def cmd_loadtest(args: argparse.Namespace) -> int:
         tick_hz=args.tick_hz,
         processes=args.processes,
         progress=not args.quiet,
-        spread=args.spread,
+        spread=args.spread or ("members" if args.nodes > 1 else "rooms"),
+        nodes=args.nodes,
         taskset=args.taskset,
         pin=args.pin,
         server_args=["--loop", args.loop] if args.loop else [],
@@ -136,10 +137,17 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--spread",
         choices=SPREADS,
-        default="rooms",
-        help="with several --server URLs: each room on one server, round robin (rooms, the "
-        "default), or each room's members over the servers, round robin (members: for "
-        "servers that share rooms)",
+        default=None,
+        help="with several servers: each room on one server, round robin (rooms, the "
+        "default for --server lists), or each room's members over the servers, round robin "
+        "(members: for servers that share rooms; the default for --nodes)",
+    )
+    p.add_argument(
+        "--nodes",
+        type=int,
+        default=1,
+        help="with --spawn: start this many mien serve sharing one store, the secret and a "
+        "redis-server of the run's own (issue 13's cluster), members spread over them",
     )
     pin = p.add_mutually_exclusive_group()
     pin.add_argument(

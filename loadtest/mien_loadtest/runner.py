@@ -61,6 +61,7 @@ class Options:
     spread: str = "rooms"  # several servers: "rooms" or "members" round robin
     taskset: str | None = None  # "SERVER_CPUS:BOT_CPUS", e.g. "0:1" or "0-1:2-7"
     pin: bool = False  # the same as taskset "<first CPU>:<the others>"
+    nodes: int = 1  # with spawn: this many mien serve sharing one store and a Redis
 
 
 SPREADS = ("rooms", "members")
@@ -147,10 +148,18 @@ def check(opts: Options) -> None:
             )
     if len(set(urls)) < len(urls):
         raise LoadTestError("--server: a URL is given twice")
-    if len(urls) > 1 and opts.spread == "rooms" and opts.rooms < len(urls):
+    if opts.nodes != 1:
+        if not opts.spawn:
+            raise LoadTestError("--nodes is for --spawn (give several --server URLs instead)")
+        if not 1 <= opts.nodes <= 8:
+            raise LoadTestError(f"--nodes: {opts.nodes} is outside 1..8")
+        if shutil.which("redis-server") is None:
+            raise LoadTestError("--nodes needs redis-server (apt-get install redis-server)")
+    k = max(len(urls), opts.nodes)
+    if k > 1 and opts.spread == "rooms" and opts.rooms < k:
         raise LoadTestError(
-            f"--spread rooms puts each room on one of the {len(urls)} servers: give "
-            f"--rooms {len(urls)} or more, or --spread members for servers that share rooms"
+            f"--spread rooms puts each room on one of the {k} servers: give "
+            f"--rooms {k} or more, or --spread members for servers that share rooms"
         )
     cpu_sets(opts)
 
@@ -169,6 +178,7 @@ def spawn_server(
     secret: str,
     args: list[str] | None = None,
     cpus: list[int] | None = None,
+    log_name: str = "server.log",
 ) -> Iterator[tuple[int, int]]:
     """``mien serve`` on a free port with a temporary data dir; yields (port, pid)."""
     port = _free_port()
@@ -191,7 +201,7 @@ def spawn_server(
         str(data_dir),
         *(args or []),
     ]
-    log = open(data_dir / "server.log", "w")  # noqa: SIM115 - closed below
+    log = open(data_dir / log_name, "w")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     if cpus is not None:  # before it starts any thread: they inherit it
         os.sched_setaffinity(proc.pid, cpus)
@@ -201,7 +211,7 @@ def spawn_server(
             if proc.poll() is not None:
                 raise LoadTestError(
                     f"mien serve exited ({proc.returncode}): "
-                    + (data_dir / "server.log").read_text()[-400:]
+                    + (data_dir / log_name).read_text()[-400:]
                 )
             with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.2):
                 break
@@ -227,6 +237,35 @@ def server_pid(port: int) -> int | None:
                 pid: int | None = c.pid
                 return pid
     return None
+
+
+@contextlib.contextmanager
+def spawn_redis(work: Path) -> Iterator[str]:
+    """A redis-server of the run's own on a free port, no persistence; yields its URL."""
+    port = _free_port()
+    log = open(work / "redis.log", "w")  # noqa: SIM115 - closed below
+    args = ["redis-server", "--port", str(port), "--bind", "127.0.0.1", "--save", ""]
+    args += ["--appendonly", "no", "--dir", str(work)]
+    proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 10
+        while True:
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.2):
+                break
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise LoadTestError(
+                    "redis-server did not start: " + (work / "redis.log").read_text()[-300:]
+                )
+            time.sleep(0.05)
+        yield f"redis://127.0.0.1:{port}/0"
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()
 
 
 @dataclass
@@ -387,13 +426,22 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
                 "MIEN_RATE_BURST": str(120 * per_conn),
                 **opts.server_env,
             }
-            port, pid = stack.enter_context(
-                spawn_server(env, tmp, secret, opts.server_args, srv_cpus)
-            )
+            if opts.nodes > 1:  # nodes sharing the store, the secret and a Redis (issue 13)
+                env["MIEN_REDIS_URL"] = stack.enter_context(spawn_redis(tmp))
+            ports = []
+            pids: list[int | None] = []
+            for i in range(opts.nodes):
+                if opts.nodes > 1:
+                    env["MIEN_NODE_NAME"] = f"load{i}"
+                port, pid = stack.enter_context(
+                    spawn_server(
+                        dict(env), tmp, secret, opts.server_args, srv_cpus, f"server{i}.log"
+                    )
+                )
+                ports.append(port)
+                pids.append(pid)
             host, path = "127.0.0.1", "/ws"
-            ports = [port]
-            pids: list[int | None] = [pid]
-            urls = [f"http://127.0.0.1:{port}"]
+            urls = [f"http://127.0.0.1:{p}" for p in ports]
         else:
             urls = servers(opts)
             parts = [urlsplit(u) for u in urls]

@@ -1,7 +1,8 @@
 """``mien loadtest --server URL1,URL2``: two real ``mien serve`` processes, one room on
-each (``--spread rooms``); the report shows each node's receivers, deliveries, CPU and
-frames. ``--pin`` puts the servers on the first CPU and the bots on the others, and
-gives the servers back their CPUs afterwards."""
+each (``--spread rooms``); ``--spawn --nodes 2``: two nodes sharing one room through a
+Redis (issue 13's cluster), members alternating; the report shows each node's receivers,
+deliveries, CPU and frames. ``--pin`` puts the servers on the first CPU and the bots on
+the others, and gives the servers back their CPUs afterwards."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import importlib.util
 import json
 import os
 import secrets
+import shutil
 import socket
 import subprocess
 import sys
@@ -98,6 +100,36 @@ def test_two_servers_one_room_each_pinned(tmp_path: Path) -> None:
     assert "node 1 " + url_b in proc.stdout and "CPU: server" in proc.stdout
 
 
+def _need_redis() -> None:
+    if shutil.which("redis-server") is None:
+        if os.environ.get("CI") == "true":
+            pytest.fail("redis-server is missing (apt-get install redis-server)")
+        pytest.skip("redis-server is not installed")
+
+
+def test_spawned_nodes_share_one_room_through_redis(tmp_path: Path) -> None:
+    """--spawn --nodes 2: two mien serve on one store and a Redis of the run's own; the
+    room's members alternate between them and every member sees every avatar."""
+    _need_redis()
+    out = tmp_path / "r.json"
+    args = ["loadtest", "--spawn", "--nodes", "2", "--avatars", "4", "--script", "continuous"]
+    args += ["--duration", "3", "--out", str(out), "--quiet"]
+    proc = subprocess.run([*MIEN, *args], capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    assert doc["errors"] == {} and doc["receivers"] == 4
+    nodes = doc["nodes"]
+    assert len(nodes) == 2 and len({n["pid"] for n in nodes}) == 2
+    demand = 30 * 4 * 4  # 4 avatars every tick, each seen by the 4 members
+    for n in nodes:
+        assert n["receivers"] == 2
+        # each node's two members get the other node's avatars too (half the room)
+        assert n["delivered_updates_per_s"] > 0.25 * demand
+        assert n["frames_per_s"]["min"] >= 10 and n["server_cpu_cores"] > 0
+    assert doc["delivered_updates_per_s"] > 0.6 * demand
+    assert "node 1 " in proc.stdout
+
+
 def _maps(pid: int) -> str:
     return Path(f"/proc/{pid}/maps").read_text()
 
@@ -128,6 +160,10 @@ def test_bad_server_lists_and_cpu_sets_are_refused() -> None:
         check(Options(spawn=True, taskset="a:1"))
     with pytest.raises(LoadTestError, match="is not one this process may use"):
         check(Options(spawn=True, taskset="0:4096"))
+    with pytest.raises(LoadTestError, match="--nodes is for --spawn"):
+        check(Options(server=url, nodes=2))
+    with pytest.raises(LoadTestError, match="--spread members|needs redis-server"):
+        check(Options(spawn=True, nodes=2, spread="rooms"))
     assert cpu_list("0,2-3") == [0, 2, 3]
     proc = subprocess.run(
         [*MIEN, "loadtest", "--spawn", "--taskset", "x", "--out", "/dev/null"],
