@@ -224,3 +224,50 @@ def ws_connections(node: Node) -> int:
         if line.startswith("mien_ws_connections "):
             return int(float(line.split()[1]))
     raise AssertionError("no mien_ws_connections in /metrics")
+
+
+@dataclass
+class Redis:
+    port: int
+    proc: subprocess.Popen[bytes]
+
+    @property
+    def url(self) -> str:
+        return f"redis://127.0.0.1:{self.port}/0"
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+
+
+def start_redis(logs: Path) -> Redis:
+    """A redis-server of the test's own on a free port, nothing kept on disk (never the
+    shared one at 6379); a skip without the binary, a failure under CI=true."""
+    binary = shutil.which("redis-server")
+    if binary is None:
+        msg = "redis-server is not installed (apt-get install redis-server)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(msg)
+        pytest.skip(msg)
+    port = free_port()
+    log = logs / "redis.log"
+    proc = subprocess.Popen(
+        [binary, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no"]
+        + ["--dir", str(logs)],
+        stdout=log.open("wb"),
+        stderr=subprocess.STDOUT,
+    )
+    deadline = time.monotonic() + 10
+    while True:
+        assert proc.poll() is None, log.read_text()
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.5) as s:
+            s.sendall(b"PING\r\n")
+            if s.recv(16).startswith(b"+PONG"):
+                return Redis(port, proc)
+        assert time.monotonic() < deadline, log.read_text()
+        time.sleep(0.05)

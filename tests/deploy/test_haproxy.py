@@ -5,8 +5,9 @@ fired at that moment never land on it (haproxy retries a 503 elsewhere), haproxy
 takes it out (L7 status 503) while it is still running; its members get
 1012, rejoin through haproxy on the other nodes, and resync there (Roster and Snapshot,
 seen by the members already there, and their state changes flow); the node exits 0 in
-its grace. Without Redis (MIEN_REDIS_URL) each node holds its own copy of the room, so a
-member's roster is the members of its node."""
+its grace. The nodes share the room through a redis-server of the test's own
+(MIEN_REDIS_URL), so every member sees all six, before and after the move, and a moved
+member's state reaches the members on both other nodes."""
 
 from __future__ import annotations
 
@@ -16,7 +17,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from deploy_helpers import seed, start_haproxy, start_node, ws_connections
+from deploy_helpers import (
+    Haproxy,
+    Node,
+    seed,
+    start_haproxy,
+    start_node,
+    start_redis,
+    ws_connections,
+)
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
@@ -34,6 +43,18 @@ MEMBERS = 6
 VIEWERS = 8
 
 
+def wait_down(lb: Haproxy, node: Node, since: float) -> tuple[float, dict[str, str], bool]:
+    """Poll haproxy until ``node``'s server is DOWN -> (seconds since ``since``, its stats
+    row, whether the node's process was still running just before that poll)."""
+    while time.monotonic() - since < DRAIN_S:
+        running = node.proc.poll() is None
+        row = lb.servers()[node.name]
+        if row["status"].startswith("DOWN"):
+            return time.monotonic() - since, row, running
+        time.sleep(0.02)
+    raise AssertionError(f"{node.name} never marked DOWN: {lb.servers()[node.name]}")
+
+
 async def view(ws_url: str, token: str) -> ClientConnection:
     """A viewer joined (its Roster read) through the balancer."""
     ws = await connect(
@@ -49,8 +70,9 @@ async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_r
 ) -> None:
     data = tmp_path / "data"
     seeded = await seed(data, fitted, MEMBERS)
-    env = {"drain_s": str(DRAIN_S), "drain_delay_s": str(DELAY_S)}
-    nodes = [start_node(f"mien{i}", data, tmp_path, **env) for i in (1, 2, 3)]
+    redis = start_redis(tmp_path)
+    env = {"drain_s": str(DRAIN_S), "drain_delay_s": str(DELAY_S), "redis_url": redis.url}
+    nodes = [start_node(f"mien{i}", data, tmp_path, node_name=f"mien{i}", **env) for i in (1, 2, 3)]
     lb = None
     members: list[RoomClient] = []
     try:
@@ -64,12 +86,18 @@ async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_r
                 members.append(m)
             spread = [ws_connections(n) for n in nodes]
             assert spread == [2, 2, 2], f"leastconn spread the joins as {spread}"
+            everyone = {c.avatar_id for c in seeded.avatars}
+            for m in members:  # one room across the nodes
+                await m.wait_for(lambda v: set(v.members.values()) == everyone, timeout=5)
 
             viewer_tokens = [
                 await api.join_token(seeded.access.room_id, key=seeded.access.key)
                 for _ in range(VIEWERS)
             ]
             sent = nodes[0].sigterm()
+            # from now on, haproxy's view of node 1 is watched (in a thread): when the
+            # check marks it DOWN, why, and whether the node was still running then
+            watch = asyncio.create_task(asyncio.to_thread(wait_down, lb, nodes[0], sent))
             while (await asyncio.to_thread(nodes[0].readyz))[0] != 503:
                 assert time.monotonic() - sent < 5, nodes[0].text()
                 await asyncio.sleep(0.01)
@@ -81,9 +109,8 @@ async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_r
             redispatched = int(lb.servers()["mien1"]["wredis"])
             for ws in viewers:
                 await ws.close()
-            took = await asyncio.to_thread(lb.wait_status, {"mien1": "DOWN"}, 5.0)
-            row = lb.servers()["mien1"]
-            assert nodes[0].proc.poll() is None, "taken out by the check, not by the exit"
+            took, row, running = await watch
+            assert running, "taken out by the check, not by the exit"
             assert (row["check_status"], row["check_code"]) == ("L7STS", "503"), row
             assert took < DELAY_S, f"haproxy took {took:.2f} s to take the node out"
 
@@ -114,22 +141,18 @@ async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_r
                 f"node 1 {up_at_fire}: {redispatched} reached it and were redispatched"
             )
 
-            # resynced where they landed: each mover is in the roster of the members on
-            # its new node, and its state reaches them
-            stayers = [m for m in members if not m.closes]
+            # resynced where they landed: every member sees all six again, and each moved
+            # member's state reaches all the others, on both remaining nodes
+            for m in members:
+                await m.wait_for(
+                    lambda v: set(v.members.values()) == everyone and v.synced, timeout=5
+                )
             for i, m in enumerate(movers):
                 me = m.avatars[0].avatar_id
-                assert me in m.view.members.values()
-                peers = [s for s in stayers if me in s.view.members.values()]
-                if not peers:
-                    for s in stayers:  # the roster update may still be on its way
-                        await s.wait_for(lambda v: len(v.members) >= 2, timeout=3)
-                    peers = [s for s in stayers if me in s.view.members.values()]
-                assert peers, "no member on the new node sees the mover"
                 m.set_state(me, Fields(expressions=((2 + i, 1.0),)))
-                slot = m.view.slot_of(me)
-                assert slot is not None
-                for p in peers:
+                for p in members:
+                    if p is m:
+                        continue
                     await p.wait_for(
                         lambda v, me=me, i=i: any(
                             a == me and v.targets[s].expressions == ((2 + i, 1.0),)
@@ -144,3 +167,4 @@ async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_r
             lb.stop()
         for n in nodes:
             n.stop()
+        redis.stop()
