@@ -859,7 +859,13 @@ class ClusterRoom:
             conn = local.conn
             refs = catchups.get(local.mid)
             if refs is not None:
-                conn.send([payloads[i] for i in refs])
+                out = [payloads[i] for i in refs]
+                if not local.live and not any(_is_snapshot(p) for p in out):
+                    # it missed frames here and the owner does not know yet: its Roster
+                    # now, and no frame until the Snapshot its resync brings
+                    conn.send([p for p in out if isinstance(p, str)])
+                    continue
+                conn.send(out)
                 local.live = True
                 continue
             if not local.live:
@@ -1059,6 +1065,10 @@ class ClusterRoom:
         if mids:
             with contextlib.suppress(RedisError, OSError):
                 await self.node.redis.zrem(self.k_members, *mids)
+
+
+def _is_snapshot(p: Payload) -> bool:
+    return isinstance(p, bytes) and p[:1] == b"\x01"  # MessageKind.SNAPSHOT (SPEC.md 5)
 
 
 def _new_epoch(old: int) -> int:

@@ -795,7 +795,8 @@ class Realtime:
         self._maybe_drop(rr)
 
     def _maybe_drop(self, rr: RoomRuntime) -> None:
-        if not rr.room.members and self.rooms.get(rr.room.id) is rr:
+        joining = rr.link is not None and rr.link.joining  # members the owner is seating
+        if not rr.room.members and not joining and self.rooms.get(rr.room.id) is rr:
             del self.rooms[rr.room.id]
             rr.close()
 
