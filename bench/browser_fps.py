@@ -1,13 +1,15 @@
 """Frame rate of the room page in Chromium (SwiftShader, as the browser tests run it) at
 1280×800 while bots drive every avatar with the ``continuous`` script (every tracked field
 changes every tick, 30 Hz), for the web client's two ways of drawing the room, side by
-side in the same run: ``tiles`` (``?stage=tiles``: every tile drawn alone every frame) and
+side in the same run and page (``Stage.usePath`` switches; ``?stage=tiles|grid`` in the
+URL picks the first): ``tiles`` (``?stage=tiles``: every tile drawn alone every frame) and
 ``grid`` (the default: instanced draws of the tiles that changed, textures shrunk to the
 tiles' size). A real ``mien serve`` (store seeded with fitted synthetic faces), one bot
 connection driving all N avatars, the page a watcher (join token without avatars).
 Per path and N it prints: fps (median of 1 s windows of requestAnimationFrame callbacks),
 p95 frame time (rAF interval), stalls (intervals > 250 ms), and the page's main-thread
-busy share (Chrome's Performance.getMetrics TaskDuration over the window).
+busy share (Chrome's Performance.getMetrics TaskDuration over the window), and the CPU
+time of Chromium's GPU process (where SwiftShader rasterises) per frame.
 Usage: ``python bench/browser_fps.py [--avatars 20 50] [--seconds 10] [--paths tiles grid]
 [--shots DIR]`` (``--shots`` saves a 1280×800 screenshot per path and N)."""
 
@@ -134,8 +136,8 @@ class Bots:
         self.ws.close()
 
 
-def wait_drawn(page: Any, n: int, logs: list[str]) -> None:
-    deadline = time.monotonic() + 120
+def wait_drawn(page: Any, n: int, logs: list[str], limit_s: float = 300) -> None:
+    deadline = time.monotonic() + limit_s
     while True:
         got = page.evaluate(
             """(() => { try { const m = mienTest.members();
@@ -144,39 +146,61 @@ def wait_drawn(page: Any, n: int, logs: list[str]) -> None:
         if got == n:
             return
         if time.monotonic() > deadline:
-            raise RuntimeError(f"{got} of {n} faces drawn after 120 s; page log: {logs[-10:]}")
+            raise RuntimeError(f"{got} of {n} faces drawn in {limit_s:.0f} s; log: {logs[-10:]}")
         time.sleep(0.25)
 
 
-def measure(browser: Any, url: str, n: int, seconds: float, shot: Path | None) -> dict[str, Any]:
+def open_room(browser: Any, url: str, n: int) -> Any:
+    """The watcher's page, every face drawn."""
     context = browser.new_context(viewport={"width": 1280, "height": 800})
     context.add_init_script(RAF_PROBE)
     page = context.new_page()
     logs: list[str] = []
     page.on("console", lambda m: logs.append(f"{m.type}: {m.text}"))
     page.on("pageerror", lambda e: logs.append(f"pageerror: {e}"))
-    try:
-        page.goto(url)
-        wait_drawn(page, n, logs)
-        time.sleep(2.0)  # past the joins' layout and texture uploads
-        cdp = context.new_cdp_session(page)
-        cdp.send("Performance.enable")
+    page.goto(url)
+    wait_drawn(page, n, logs)
+    return page
 
-        def busy() -> float:
-            m = {x["name"]: x["value"] for x in cdp.send("Performance.getMetrics")["metrics"]}
-            return float(m["TaskDuration"])
 
-        start = page.evaluate("window.__fps.length")
-        b0, w0 = busy(), time.monotonic()
-        time.sleep(seconds)
-        b1, w1 = busy(), time.monotonic()
-        ts: list[float] = page.evaluate(f"window.__fps.slice({start})")
-        path = page.evaluate("mienTest.view().stage.path")
-        tile = page.evaluate("mienTest.tileSize()")
-        if shot is not None:
-            page.screenshot(path=str(shot))
-    finally:
-        context.close()
+def gpu_cpu_s() -> float:
+    """CPU seconds so far of this run's Chromium GPU process (SwiftShader rasterises
+    there): a cost per frame that a loaded machine's scheduling hides less than fps."""
+    import psutil
+
+    total = 0.0
+    for proc in psutil.Process().children(recursive=True):
+        try:
+            if "--type=gpu-process" in proc.cmdline():
+                t = proc.cpu_times()
+                total += t.user + t.system
+        except psutil.Error:
+            pass
+    return total
+
+
+def measure(page: Any, path: str, seconds: float, shot: Path | None) -> dict[str, Any]:
+    """Switch the page to ``path`` (its faces stay loaded), then measure a window."""
+    page.evaluate(f"mienTest.view().stage.usePath({path!r})")
+    time.sleep(2.0)  # past the switch's texture uploads
+    cdp = page.context.new_cdp_session(page)
+    cdp.send("Performance.enable")
+
+    def busy() -> float:
+        m = {x["name"]: x["value"] for x in cdp.send("Performance.getMetrics")["metrics"]}
+        return float(m["TaskDuration"])
+
+    start = page.evaluate("window.__fps.length")
+    g0 = gpu_cpu_s()
+    b0, w0 = busy(), time.monotonic()
+    time.sleep(seconds)
+    b1, w1 = busy(), time.monotonic()
+    g1 = gpu_cpu_s()
+    ts: list[float] = page.evaluate(f"window.__fps.slice({start})")
+    tile = page.evaluate("mienTest.tileSize()")
+    if shot is not None:
+        page.screenshot(path=str(shot))
+    cdp.detach()
     gaps = [b - a for a, b in itertools.pairwise(ts)]
     starts = range(int(ts[0]), int(ts[-1]) - 999, 1000)
     windows = [sum(1 for t in ts if a <= t < a + 1000) for a in starts]
@@ -189,6 +213,7 @@ def measure(browser: Any, url: str, n: int, seconds: float, shot: Path | None) -
         "stalls": sum(1 for g in gaps if g > 250),
         "busy_pct": 100 * (b1 - b0) / (w1 - w0),
         "frames": len(ts),
+        "gpu_ms_per_frame": 1000 * (g1 - g0) / max(1, len(ts)),
     }
 
 
@@ -224,20 +249,21 @@ def run_room(
         try:
             bots = Bots(srv.url, room, ids)
             watch = auth.sign(SECRET, "join", room, [], ttl_s=3600.0)
+            # one page (its faces loaded once), the paths in turn: ?stage= picks the first
+            page = open_room(browser, f"{srv.url}/?stage={paths[0]}#room={room}&token={watch}", n)
             for path in paths:
-                q = "?stage=tiles" if path == "tiles" else ""
-                url = f"{srv.url}/{q}#room={room}&token={watch}"
                 shot = shots / f"room-{n}-{path}.png" if shots else None
-                r = measure(browser, url, n, seconds, shot)
+                r = measure(page, path, seconds, shot)
                 r["avatars"] = n
                 rows.append(r)
                 print(
                     f"N={n:3d} {r['path']:5s} tile {r['tile_px']:3d}px: "
                     f"{r['fps_median']:5.1f} fps median, p95 frame {r['p95_ms']:6.1f} ms, "
-                    f"stalls>250ms {r['stalls']:2d}, main thread {r['busy_pct']:4.1f} % busy "
-                    f"({r['frames']} frames)",
+                    f"stalls>250ms {r['stalls']:2d}, main thread {r['busy_pct']:4.1f} % busy, "
+                    f"GPU process {r['gpu_ms_per_frame']:5.1f} ms CPU/frame ({r['frames']} frames)",
                     flush=True,
                 )
+            page.context.close()
         finally:
             if bots is not None:
                 bots.close()

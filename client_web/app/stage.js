@@ -43,12 +43,11 @@ export class Stage {
     this.labels.className = "stage-labels";
     container.append(this.canvas, this.labels);
     this.gl = createContext(this.canvas);
-    this.path = path;
-    this.renderer = path === "tiles" ? new FaceRenderer(this.gl, face.mesh, face.shaders)
-      : new GridRenderer(this.gl, face.mesh, face.shaders);
-    this.redrawAll = true; // grid: the canvas was resized (cleared), draw every tile
     this.bundles = new Map(); // avatar id -> Promise<gpu avatar>
     this.gpu = new Map(); // avatar id -> gpu avatar, once loaded
+    this.path = null;
+    this.renderers = {}; // path -> its renderer, made on first use
+    this.usePath(path);
     this.tiles = new Map(); // slot -> tile
     this.order = [];
     this.tileSize = 0;
@@ -62,6 +61,24 @@ export class Stage {
     this.loop = this.loop.bind(this);
     this.raf = requestAnimationFrame(this.loop);
     new ResizeObserver(() => this.layout()).observe(container);
+  }
+
+  /** Draw with `path` ("grid" or "tiles") from the next frame on; the loaded faces are
+   * put on its renderer (from the decoded bundles: nothing is fetched again). */
+  usePath(path) {
+    if (path !== "grid" && path !== "tiles") throw new RangeError(`no stage path '${path}' (grid or tiles)`);
+    if (path === this.path) return;
+    const { mesh, shaders } = this.face;
+    const next = this.renderers[path] ??= path === "tiles" ? new FaceRenderer(this.gl, mesh, shaders)
+      : new GridRenderer(this.gl, mesh, shaders);
+    const old = this.renderer;
+    for (const [id, gpu] of this.gpu) {
+      this.gpu.set(id, next.upload(gpu.bundle));
+      old.release(gpu);
+    }
+    this.renderer = next;
+    this.path = path;
+    this.redrawAll = true; // grid: every tile drawn on the next frame
   }
 
   /** Load (once) the bundle of `avatarId` from its asset URLs. */
