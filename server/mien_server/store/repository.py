@@ -547,7 +547,7 @@ class Store:
             return None
         if any(r.jti == jti for r in rows):
             return "token revoked"
-        return "token revoked (all the room's tokens issued before a time were)"
+        return "token revoked (room-wide)"
 
     async def revocations_since(self, cursor: int | None) -> tuple[int, list[Revocation]]:
         """Directory contract: the revocations made after ``cursor`` (None: none, just
