@@ -10,6 +10,7 @@ import hashlib
 import json
 import math
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -100,26 +101,39 @@ class ExpressionLibrary:
         mesh: Mesh | None = None,
     ) -> ExpressionLibrary:
         """A new library with one more expression made of existing cues (cue -> amount)."""
-        if not _NAME.match(name):
-            raise ExpressionError(
-                f"expression name {name!r} must be 1-32 of a-z, 0-9, '_' or '-', "
-                "starting with a letter"
-            )
-        if name in self.names:
-            raise ExpressionError(f"expression {name!r} already exists", code="duplicate")
-        if self.count >= MAX_EXPRESSIONS:
-            raise ExpressionError(f"the library is full ({MAX_EXPRESSIONS} expressions)")
+        return self.with_expressions([(name, cues, swell, wrinkle, mouth)], mesh=mesh)
+
+    def with_expressions(
+        self,
+        items: Iterable[tuple[str, dict[str, float], float, float, float]],
+        *,
+        mesh: Mesh | None = None,
+    ) -> ExpressionLibrary:
+        """A new library with more expressions, each (name, cues, swell, wrinkle, mouth),
+        appended in order and compiled once (a server's whole custom library at a time)."""
         raw = copy.deepcopy(self.raw)
-        raw["expressions"].append(
-            {
-                "id": self.count,
-                "name": name,
-                "cues": dict(cues),
-                "swell": swell,
-                "wrinkle": wrinkle,
-                "mouth": mouth,
-            }
-        )
+        names = set(self.names)
+        for name, cues, swell, wrinkle, mouth in items:
+            if not _NAME.match(name):
+                raise ExpressionError(
+                    f"expression name {name!r} must be 1-32 of a-z, 0-9, '_' or '-', "
+                    "starting with a letter"
+                )
+            if name in names:
+                raise ExpressionError(f"expression {name!r} already exists", code="duplicate")
+            if len(names) >= MAX_EXPRESSIONS:
+                raise ExpressionError(f"the library is full ({MAX_EXPRESSIONS} expressions)")
+            raw["expressions"].append(
+                {
+                    "id": len(names),
+                    "name": name,
+                    "cues": dict(cues),
+                    "swell": swell,
+                    "wrinkle": wrinkle,
+                    "mouth": mouth,
+                }
+            )
+            names.add(name)
         return from_dict(raw, mesh)
 
     def to_json(self) -> str:

@@ -57,6 +57,9 @@ class Settings(BaseSettings):
     max_members_per_room: int = 255
     max_connections_per_client: int = 64  # per remote address
     max_connections: int = 10000  # per node
+    # user-defined expressions one avatar's owner token may add (the library holds 256 in
+    # all, the shipped ones included)
+    max_expressions_per_owner: int = Field(default=16, ge=1, le=256)
     # HTTP guards (http_guard.py): a request head must arrive within head_timeout_s and a
     # body within body_timeout_s plus 1 s per body_min_bytes_per_s received, else the
     # socket is closed (408); at most this many HTTP connections per remote address (None:

@@ -32,7 +32,7 @@ from sqlalchemy.ext.asyncio import (
     create_async_engine,
 )
 
-from mien_face.expressions import ExpressionLibrary, default_library
+from mien_face.expressions import MAX_EXPRESSIONS, ExpressionLibrary, default_library
 from mien_protocol import safejson
 from mien_server import auth
 from mien_server.directory import AvatarInfo, Revocation, RoomInfo
@@ -370,6 +370,8 @@ class Store:
                 ).scalars()
             )
             await s.execute(delete(AvatarFileRow).where(AvatarFileRow.avatar_id == avatar_id))
+            # its expressions go with it (no one else could delete them)
+            await s.execute(delete(ExpressionRow).where(ExpressionRow.owner == avatar_id))
             gone = await s.execute(delete(AvatarRow).where(AvatarRow.id == avatar_id))
             await self._drop_orphans(s, shas)
             return bool(getattr(gone, "rowcount", 0))
@@ -577,10 +579,9 @@ class Store:
 
     @staticmethod
     def _compile(rows: list[ExpressionRow]) -> ExpressionLibrary:
-        lib = default_library()
-        for r in rows:
-            lib = lib.with_expression(r.name, dict(r.cues), swell=r.swell, wrinkle=r.wrinkle)
-        return lib
+        return default_library().with_expressions(
+            (r.name, dict(r.cues), r.swell, r.wrinkle, 0.0) for r in rows
+        )
 
     async def library(self) -> ExpressionLibrary:
         """The server-wide library: the shipped one plus user-defined expressions."""
@@ -593,25 +594,84 @@ class Store:
     async def custom_expressions(self) -> list[str]:
         return [r.name for r in await self._custom_rows()]
 
+    async def expression_owners(self) -> dict[str, str | None]:
+        """Custom expression name -> the avatar that owns it (None: stored before owners)."""
+        return {r.name: r.owner for r in await self._custom_rows()}
+
+    async def avatar_of_token(self, token: str) -> str | None:
+        """The avatar whose owner token ``token`` is, or None."""
+        async with self._read() as s:
+            found = (
+                await s.execute(
+                    select(AvatarRow.id).where(AvatarRow.owner_digest == auth.digest(token))
+                )
+            ).scalar_one_or_none()
+        return found
+
     async def add_expression(
-        self, name: str, cues: dict[str, float], *, swell: float, wrinkle: float
+        self,
+        name: str,
+        cues: dict[str, float],
+        *,
+        swell: float,
+        wrinkle: float,
+        owner: str | None = None,
+        quota: int | None = None,
     ) -> ExpressionLibrary:
         """Validate against the current library (ExpressionError on a bad or duplicate
-        one) and store it."""
+        one, Conflict on a full library or an owner at its ``quota``) and store it as
+        ``owner``'s (an avatar id)."""
         try:
             async with self._write() as s:
                 rows = list(
                     (await s.execute(select(ExpressionRow).order_by(ExpressionRow.id))).scalars()
                 )
-                self._compile(rows).with_expression(name, cues, swell=swell, wrinkle=wrinkle)
+                if owner is not None and quota is not None:
+                    mine = sum(r.owner == owner for r in rows)
+                    if mine >= quota:
+                        raise Conflict(
+                            f"avatar {owner!r} owns {mine} expressions, its quota; "
+                            "delete one first (DELETE /api/expressions/{name})",
+                            code="quota",
+                        )
+                names = tuple(r.name for r in rows)
+                cached = self._library
+                lib = cached[1] if cached and cached[0] == names else self._compile(rows)
+                if lib.count >= MAX_EXPRESSIONS:
+                    raise Conflict(
+                        f"the expression library is full ({MAX_EXPRESSIONS} expressions)",
+                        code="library_full",
+                    )
+                new = lib.with_expression(name, cues, swell=swell, wrinkle=wrinkle)
                 s.add(
                     ExpressionRow(
-                        name=name, cues=dict(cues), swell=swell, wrinkle=wrinkle, created=_now()
+                        name=name,
+                        cues=dict(cues),
+                        swell=swell,
+                        wrinkle=wrinkle,
+                        created=_now(),
+                        owner=owner,
                     )
                 )
         except IntegrityError:
             raise Conflict(f"expression {name!r} already exists", code="duplicate") from None
+        # library() checks the names against the table before it trusts this
+        self._library = ((*names, name), new)
         return await self.library()
+
+    async def delete_expression(self, name: str, owner: str | None) -> str:
+        """Delete custom expression ``name`` if ``owner`` (an avatar id; None: the
+        operator, any owner) owns it. -> "deleted", "missing" or "not_owner"."""
+        async with self._write() as s:
+            row = (
+                await s.execute(select(ExpressionRow).where(ExpressionRow.name == name))
+            ).scalar_one_or_none()
+            if row is None:
+                return "missing"
+            if owner is not None and row.owner != owner:
+                return "not_owner"
+            await s.execute(delete(ExpressionRow).where(ExpressionRow.id == row.id))
+        return "deleted"
 
 
 def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:

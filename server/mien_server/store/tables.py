@@ -32,7 +32,7 @@ class AvatarRow(Base):
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     name: Mapped[str] = mapped_column(String(64))
-    owner_digest: Mapped[str] = mapped_column(String(64))
+    owner_digest: Mapped[str] = mapped_column(String(64), index=True)
     created: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     texture_w: Mapped[int] = mapped_column(Integer)
     texture_h: Mapped[int] = mapped_column(Integer)
@@ -79,6 +79,8 @@ class ExpressionRow(Base):
     swell: Mapped[float] = mapped_column(Float)
     wrinkle: Mapped[float] = mapped_column(Float)
     created: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    # the avatar whose owner token added it (None: stored by a server before owners)
+    owner: Mapped[str | None] = mapped_column(String(32), nullable=True, index=True)
 
 
 class TokenRevocationRow(Base):
