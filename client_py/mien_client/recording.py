@@ -29,6 +29,7 @@ from typing import Any, BinaryIO
 
 from mien_client.errors import ClientError, RecordingError
 from mien_client.rest import asset_hash
+from mien_protocol import safejson
 from mien_protocol.codec import decode, decode_control
 from mien_protocol.errors import ProtocolError
 from mien_protocol.messages import RoomFrame, Roster, RosterUpdate, Snapshot
@@ -37,6 +38,7 @@ MAGIC = b"MIENREC\x01"
 FORMAT = "mien-recording"
 VERSION = 1
 MAX_RECORD = 1 << 20  # no message the server sends comes near this
+JSON_DEPTH = 16  # the HEADER and ROOM records are flat objects
 
 
 class Kind(IntEnum):
@@ -296,7 +298,7 @@ def read_recording(path: Path, *, salvage: bool = False) -> Recording:
         t = ms / 1000
         try:
             if kind is Kind.HEADER:
-                head = json.loads(payload)
+                head = safejson.loads(payload, max_depth=JSON_DEPTH)
                 if not isinstance(head, dict) or head.get("format") != FORMAT:
                     raise ValueError("the header is not a mien-recording header")
                 if head.get("version") != VERSION:
@@ -305,7 +307,7 @@ def read_recording(path: Path, *, salvage: bool = False) -> Recording:
             elif kind is Kind.END:
                 ended = True
             elif kind is Kind.ROOM:
-                room = json.loads(payload)
+                room = safejson.loads(payload, max_depth=JSON_DEPTH)
                 if not isinstance(room, dict):
                     raise ValueError("a ROOM record that is not a JSON object")
                 rec.room = room

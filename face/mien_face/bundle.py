@@ -39,7 +39,15 @@ from mien_protocol import safejson
 if TYPE_CHECKING:
     from mien_face.landmarks import FaceLandmarks
 
-__all__ = ["FORMAT", "IMAGE_FILES", "OPTIONAL_FILES", "VERSION", "Bundle", "make_bundle"]
+__all__ = [
+    "FORMAT",
+    "IMAGE_FILES",
+    "OPTIONAL_FILES",
+    "VERSION",
+    "Bundle",
+    "make_bundle",
+    "parse_uvset_json",
+]
 #: uvset.json nests 3 deep (uv > pair, steps > step > by)
 UVSET_MAX_DEPTH = 8
 IMAGE_FILES = (
@@ -135,11 +143,7 @@ class Bundle:
         if missing:
             raise BundleError(f"avatar bundle lacks {', '.join(missing)}")
         meta = parse_avatar_json(files["avatar.json"])  # the whole schema, or BundleError
-        try:
-            uv_raw = safejson.loads(files["uvset.json"], max_depth=UVSET_MAX_DEPTH)
-        except ValueError as e:  # also UnicodeDecodeError and the depth/NaN refusals
-            raise BundleError(f"uvset.json is not valid JSON: {e}") from None
-        uvset = UVSet.from_json(uv_raw, mesh)
+        uvset = parse_uvset_json(files["uvset.json"], mesh)
         if meta.get("mesh", uvset.mesh) != uvset.mesh:
             raise BundleError(
                 f"avatar.json names mesh {meta['mesh']!r}; uvset.json is for {uvset.mesh!r}"
@@ -196,6 +200,17 @@ class Bundle:
             if p.name in (*IMAGE_FILES, *OPTIONAL_FILES, "uvset.json", "avatar.json")
         }
         return cls.from_files(files, mesh)
+
+
+def parse_uvset_json(data: bytes, mesh: Mesh | None = None) -> UVSet:
+    """A bundle's uvset.json -> its UV set: BundleError when it is not JSON (or nests
+    deeper than UVSET_MAX_DEPTH, or holds NaN/Infinity), UVSetError when it is no valid
+    UV set for ``mesh``."""
+    try:
+        raw = safejson.loads(data, max_depth=UVSET_MAX_DEPTH)
+    except ValueError as e:  # also UnicodeDecodeError and the depth/NaN refusals
+        raise BundleError(f"uvset.json is not valid JSON: {e}") from None
+    return UVSet.from_json(raw, mesh or default_mesh())
 
 
 def make_bundle(
