@@ -1,0 +1,313 @@
+"""Rooms across nodes: one room of N members on 3 ``mien serve`` nodes sharing a
+redis-server of the bench's own (never 127.0.0.1:6379), against the same room on one node,
+and against the naive design (every node publishes every update, MIEN_CLUSTER_DESIGN=naive)
+in the same run.
+
+    .venv/bin/python bench/cluster_bench.py [--n 30] [--seconds 5] [--sweep 50 100 200]
+        [--no-naive] [--no-faults]
+
+Every member drives its avatar at 30 Hz. Six probe members (two per node; on one node all
+six are there) track each other's counters, so each (sender node, receiver node) pair
+gives latency samples: the time from the probe's StateUpdate to the frame holding it
+at the other probe (p50/p99). The load members (N - 6) run in a separate process and read
+frames without decoding them. Per design it prints: latency same node vs across nodes,
+Redis publishes and bytes (in, out; Redis INFO counters, so heartbeats and leases are
+included) per owner frame, the owner's CPU ms per frame (/proc, the process's user+system
+time over the window divided by the frames a probe received), the probes' frames/s; then
+the failover times (kill -9 a follower: its members gone from the others' view and the
+others fresh; kill -9 the owner: the others fresh under a new epoch), and with --sweep the
+N at which a 3-node room saturates here (a probe's frames/s under 24 or cross-node p99
+over 100 ms) -- a functional test on a shared 2-core machine, not a capacity figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import multiprocessing
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests" / "cluster"))
+
+from cluster_helpers import (  # noqa: E402
+    SECRET,
+    Member,
+    NodeProcess,
+    RedisServer,
+    free_port,
+    in_sync,
+    start_nodes,
+    wait_until,
+)
+
+from mien_loadtest.setup import Room, seed_store  # noqa: E402
+from mien_loadtest.wire import counter_gaze  # noqa: E402
+from mien_protocol.codec import encode, encode_control  # noqa: E402
+from mien_protocol.messages import Fields, Hello, StateUpdate  # noqa: E402
+
+PROBES = 6  # two per node (in the one-node run, all six there)
+
+
+def cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        parts = f.read().rsplit(")", 1)[1].split()
+    return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def redis_counters(redis: RedisServer) -> tuple[int, int, int]:
+    """(PUBLISH calls, bytes in, bytes out) so far."""
+    stats = redis.command("INFO", "all")
+    calls = inp = out = 0
+    for line in str(stats).splitlines():
+        if line.startswith("cmdstat_publish:"):
+            calls = int(line.split("calls=")[1].split(",")[0])
+        elif line.startswith("total_net_input_bytes:"):
+            inp = int(line.split(":")[1])
+        elif line.startswith("total_net_output_bytes:"):
+            out = int(line.split(":")[1])
+    return calls, inp, out
+
+
+def _load_main(urls: list[str], tokens: list[str], seconds: float) -> None:
+    """Load members: join, drive at 30 Hz, read frames without decoding them."""
+    from websockets.asyncio.client import connect
+
+    async def one(url: str, tok: str, i: int) -> None:
+        async with connect(f"{url}/ws?token={tok}", max_queue=None, open_timeout=30) as ws:
+            await ws.send(encode_control(Hello(4, tok)))
+            slot = -1
+            deadline = time.monotonic() + seconds
+            k = 0
+
+            async def read() -> None:
+                nonlocal slot
+                async for raw in ws:
+                    if isinstance(raw, str) and slot < 0 and '"driven":[' in raw:
+                        slot = int(raw.split('"driven":[')[1].split("]")[0].split(",")[0])
+
+            reader = asyncio.create_task(read())
+            while time.monotonic() < deadline:
+                await asyncio.sleep(1 / 30)
+                if slot >= 0:
+                    k += 1
+                    await ws.send(encode(StateUpdate(slot, Fields(gaze=counter_gaze(k + i))), 4))
+            reader.cancel()
+
+    async def run() -> None:
+        await asyncio.gather(
+            *(one(u, t, i) for i, (u, t) in enumerate(zip(urls, tokens, strict=True))),
+            return_exceptions=True,
+        )
+
+    asyncio.run(run())
+
+
+class Probe(Member):
+    """A member that notes when each other probe's counter reached it."""
+
+    def __init__(self, *a: Any, **kw: Any) -> None:
+        super().__init__(*a, **kw)
+        self.peers: list[Probe] = []
+        self.samples: dict[str, list[float]] = {}
+
+    def note(self) -> None:
+        now = time.monotonic()
+        for p in self.peers:
+            k = self.counter_of(p.avatar)
+            sent = p.sent.get(k) if k is not None else None
+            last = self.samples.setdefault(p.name, [])
+            if sent is not None and getattr(self, "_last_" + p.name, None) != k:
+                setattr(self, "_last_" + p.name, k)
+                last.append(now - sent)
+
+    def _frame(self, msg: Any, now: float) -> None:
+        super()._frame(msg, now)
+        self.note()
+
+
+def pct(xs: list[float], q: float) -> float:
+    if not xs:
+        return float("nan")
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(q * len(xs)))] * 1000
+
+
+async def measure(
+    label: str, nodes: list[NodeProcess], room: Room, n: int, seconds: float, redis: Any
+) -> dict[str, Any]:
+    urls = [nodes[i % len(nodes)].url for i in range(n)]
+    probes = [
+        Probe(f"p{i}@{nodes[i % len(nodes)].name}", urls[i], room.tokens[i], room.avatars[i], 4)
+        for i in range(PROBES)
+    ]
+    for p in probes:
+        p.peers = [q for q in probes if q is not p]
+        await p.start(timeout=30)
+    load = multiprocessing.get_context("spawn").Process(
+        target=_load_main,
+        args=(urls[PROBES:n], list(room.tokens[PROBES:n]), seconds + 8),
+        daemon=True,
+    )
+    load.start()
+    try:
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(probes, since), 30)
+        await asyncio.sleep(3.0)  # the load members join and settle
+        for p in probes:
+            p.samples.clear()
+        owner = nodes[0]
+        c0, r0 = cpu_s(owner.proc.pid), redis_counters(redis) if redis else (0, 0, 0)
+        f0 = len(probes[0].frames)
+        t0 = time.monotonic()
+        await asyncio.sleep(seconds)
+        t1 = time.monotonic()
+        c1, r1 = cpu_s(owner.proc.pid), redis_counters(redis) if redis else (0, 0, 0)
+        frames = max(1, len(probes[0].frames) - f0)
+        same: list[float] = []
+        cross: list[float] = []
+        for p in probes:
+            for q in p.peers:
+                (same if q.url == p.url else cross).extend(p.samples.get(q.name, []))
+        out = {
+            "label": label,
+            "n": n,
+            "same_p50": pct(same, 0.5),
+            "same_p99": pct(same, 0.99),
+            "cross_p50": pct(cross, 0.5),
+            "cross_p99": pct(cross, 0.99),
+            "fps": min(p.rate(t0, t1) for p in probes),
+            "owner_cpu_ms_per_frame": (c1 - c0) / frames * 1000,
+            "publishes_per_frame": (r1[0] - r0[0]) / frames,
+            "kb_in_per_frame": (r1[1] - r0[1]) / frames / 1000,
+            "kb_out_per_frame": (r1[2] - r0[2]) / frames / 1000,
+            "stale": sum(p.stale for p in probes),
+        }
+        return out
+    finally:
+        await asyncio.gather(*(p.stop() for p in probes))
+        load.join(15)
+        if load.is_alive():
+            load.kill()
+
+
+async def failover(nodes: list[NodeProcess], room: Room, redis: RedisServer) -> dict[str, float]:
+    members = []
+    for i in range(6):
+        node = nodes[i % 3]
+        members.append(await Member(f"f{i}", node.url, room.tokens[i], room.avatars[i]).start(30))
+    out = {}
+    try:
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(members, since), 20)
+        owner = str(redis.command("GET", f"mien:{{{room.id}}}:lease")).split()[0]
+        follower = next(n for n in nodes if n.name != owner)
+        rest = [m for m in members if m.url != follower.url]
+        gone = [m for m in members if m.url == follower.url]
+        follower.kill()
+        t0 = time.monotonic()
+        out["kill -9 follower"] = await wait_until(
+            lambda: in_sync(rest, t0) and all(not m.holds(g.avatar) for m in rest for g in gone),
+            15,
+        )
+        victim = next(n for n in nodes if n.name == owner)
+        rest2 = [m for m in rest if m.url != victim.url]
+        victim.kill()
+        t0 = time.monotonic()
+        out["kill -9 owner"] = await wait_until(lambda: in_sync(rest2, t0), 15)
+    finally:
+        await asyncio.gather(*(m.stop() for m in members))
+    return out
+
+
+def show(r: dict[str, Any]) -> None:
+    print(
+        f"  {r['label']:<26} N={r['n']:<4} latency same node p50/p99 "
+        f"{r['same_p50']:6.1f}/{r['same_p99']:6.1f} ms, across nodes "
+        f"{r['cross_p50']:6.1f}/{r['cross_p99']:6.1f} ms; {r['fps']:5.1f} frames/s; "
+        f"owner CPU {r['owner_cpu_ms_per_frame']:5.2f} ms/frame; Redis "
+        f"{r['publishes_per_frame']:6.1f} publishes, {r['kb_in_per_frame']:6.2f} kB in, "
+        f"{r['kb_out_per_frame']:6.2f} kB out per frame; stale frames {r['stale']}"
+    )
+
+
+async def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=30, help="members in the room")
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--sweep", type=int, nargs="*", default=[], help="N values for saturation")
+    ap.add_argument("--no-naive", action="store_true")
+    ap.add_argument("--no-faults", action="store_true")
+    args = ap.parse_args()
+    if args.n < PROBES or any(n < PROBES for n in args.sweep):
+        ap.error(f"N must be at least {PROBES} (the probes)")
+    top = max([args.n, *args.sweep])
+    with tempfile.TemporaryDirectory(prefix="mien-cluster-bench-") as tmp:
+        work = Path(tmp)
+        data = work / "data"
+        runs = 4 + len(args.sweep)
+        rooms = await seed_store(data, SECRET, runs, top, top, 1000)
+        redis = RedisServer(free_port(), work).start()
+        print(f"cluster bench: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
+        results = []
+        try:
+            nodes = start_nodes(["solo"], data, "", work)
+            try:
+                solo = await measure("one node", nodes, rooms[0], args.n, args.seconds, None)
+                results.append(solo)
+            finally:
+                for nd in nodes:
+                    nd.stop()
+            designs = [("owner", "3 nodes, owner design")]
+            if not args.no_naive:
+                designs.append(("naive", "3 nodes, every node pubs"))
+            for i, (design, label) in enumerate(designs):
+                nodes = start_nodes(["a", "b", "c"], data, redis.url, work, cluster_design=design)
+                try:
+                    results.append(
+                        await measure(label, nodes, rooms[1 + i], args.n, args.seconds, redis)
+                    )
+                finally:
+                    for nd in nodes:
+                        nd.stop()
+            print("figures (one run):")
+            for r in results:
+                show(r)
+            if not args.no_faults:
+                nodes = start_nodes(["a", "b", "c"], data, redis.url, work)
+                try:
+                    times = await failover(nodes, rooms[3], redis)
+                finally:
+                    for nd in nodes:
+                        nd.stop()
+                for what, s in times.items():
+                    print(f"  failover, {what}: members in sync after {s:.2f} s")
+            saturated = None
+            for j, n in enumerate(args.sweep):
+                nodes = start_nodes(["a", "b", "c"], data, redis.url, work)
+                try:
+                    r = await measure("3 nodes", nodes, rooms[4 + j], n, args.seconds, redis)
+                finally:
+                    for nd in nodes:
+                        nd.stop()
+                show(r)
+                if saturated is None and (r["fps"] < 24 or r["cross_p99"] > 100):
+                    saturated = n
+            if args.sweep:
+                print(
+                    "  saturation (functional test on this machine, not capacity): "
+                    + (f"N={saturated}" if saturated else f"not reached up to N={args.sweep[-1]}")
+                )
+        finally:
+            redis.stop()
+
+
+if __name__ == "__main__":
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(main())
