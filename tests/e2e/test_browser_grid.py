@@ -1,14 +1,13 @@
 """The room page's instanced grid (client_web/gl/grid.js, the room's default drawing
 path): a watcher's tiles of two bot-driven avatars, settled, are the Python renderer's
-pictures of the states the page received (MAE <= 2/255 per channel, with the backdrop,
-the room's default view), both at a large tile (full-size textures) and at a small one
-(textures shrunk to the tile: what a big room shows); a settled room draws no tile again
-(frames go on, nothing is re-rasterised) until a face moves; and the per-tile path
-(``?stage=tiles``) draws the same pixels."""
+pictures of the states the page received (MAE <= 2/255 per channel): with the backdrop
+(the room's default view), cut out, and without masks at a large tile (full-size
+textures), and with the backdrop at a small one (textures shrunk to the tile: what a big
+room shows). A settled room draws no tile again (frames go on, nothing is re-rasterised)
+until a face moves, and then only that face's tile."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -112,7 +111,9 @@ def _settle(page: Any) -> None:
     page.evaluate("delete window.__quiet")
 
 
-def _python(server: Any, face: dict[str, Any], fields: dict[str, Any], size: int, tmp: Path) -> Any:
+def _python(
+    server: Any, face: dict[str, Any], fields: dict[str, Any], size: int, tmp: Path, **opts: bool
+) -> Any:
     d = tmp / face["id"]
     if not d.exists():
         d.mkdir()
@@ -131,22 +132,27 @@ def _python(server: Any, face: dict[str, Any], fields: dict[str, Any], size: int
             wrinkle=float(fields["wrinkle"]),
             mouth=float(fields.get("mouth") or 0.0),
         )
-        return np.asarray(r.render_state(gpu, row, backdrop=True))
+        return np.asarray(r.render_state(gpu, row, **{"backdrop": True, **opts}))
     finally:
         r.release()
 
 
-def _compare(page: Any, server: Any, faces: dict[str, Any], tmp: Path) -> dict[str, float]:
+def _compare(
+    page: Any, server: Any, faces: dict[str, Any], tmp: Path, **opts: bool
+) -> dict[str, float]:
+    for k, v in opts.items():
+        page.evaluate(f"mienTest.view().stage.{k} = {str(v).lower()}")
     _settle(page)
     size = int(page.evaluate("mienTest.tileSize()"))
     out = {}
     for m in page.evaluate("mienTest.members()"):
         face = next(f for f in faces.values() if f["id"] == m["avatarId"])
         js = decode_pixels(page.evaluate(f"mienTest.tilePixels({m['slot']})"), size)
-        py = _python(server, face, m["fields"], size, tmp)
+        py = _python(server, face, m["fields"], size, tmp, **opts)
         mae = np.abs(js.astype(float) - py.astype(float)).mean(axis=(0, 1))
         out[face["name"]] = float(mae.max())
-        assert js[..., 3].min() == 255, "the backdrop leaves holes in the tile"
+        if opts.get("backdrop", True):
+            assert js[..., 3].min() == 255, "the backdrop leaves holes in the tile"
     return out
 
 
@@ -157,6 +163,8 @@ def test_grid_tiles_match_python_and_rest_when_settled(room: Any, tmp_path: Path
     wait_members(page, 2, timeout_s=90)
     assert page.evaluate("mienTest.view().stage.path") == "grid"
     big = _compare(page, server, faces, tmp_path)
+    cutout = _compare(page, server, faces, tmp_path, backdrop=False)
+    nomask = _compare(page, server, faces, tmp_path, masking=False, backdrop=True)
     big_size = page.evaluate("mienTest.tileSize()")
     factor_big = page.evaluate("mienTest.view().stage.renderer.factor")
     # zoomed out to 50 %: small tiles (in device pixels), textures shrunk
@@ -168,20 +176,22 @@ def test_grid_tiles_match_python_and_rest_when_settled(room: Any, tmp_path: Path
     factor_small = small_page.evaluate("mienTest.view().stage.renderer.factor")
     print(
         f"\ngrid tile vs Python render, MAE (max channel, 1/255): {big_size}px tiles "
-        f"(textures /{factor_big}) {big}; {small_size}px tiles (textures /{factor_small}) {small}"
+        f"(textures /{factor_big}) {big}, cut out {cutout}, no masks {nomask}; "
+        f"{small_size}px tiles (textures /{factor_small}) {small}"
     )
     assert factor_big == 1 and factor_small >= 2
-    assert max(big.values()) <= TOLERANCE and max(small.values()) <= TOLERANCE
+    for maes in (big, cutout, nomask, small):
+        assert max(maes.values()) <= TOLERANCE, (big, cutout, nomask, small)
     # settled: frames go on, nothing is drawn again; a change draws only the face that moved
-    f0 = page.evaluate("mienTest.view().stage.frames")
-    time.sleep(0.5)
-    assert page.evaluate("mienTest.view().stage.frames") > f0 + 3
-    assert page.evaluate("mienTest.view().stage.lastDrawn") == 0
+    page = small_page
     page.evaluate("""() => { window.__drawn = new Set(); const s = mienTest.view().stage;
-        const prev = s.onFrame; s.onFrame = (ts, d) => { d.forEach((x) => window.__drawn.add(x));
-        prev?.(ts, d); }; }""")
+        window.__f0 = s.frames; const prev = s.onFrame;
+        s.onFrame = (ts, d) => { d.forEach((x) => window.__drawn.add(x)); prev?.(ts, d); }; }""")
+    page.wait_for_function("mienTest.view().stage.frames > window.__f0 + 5", timeout=20_000)
+    assert page.evaluate("[...window.__drawn]") == [], "a settled tile was drawn again"
     bots["a"].set(expressions={LIB.id_of("anger"): 1.0})
-    page.wait_for_function("window.__drawn.size > 0", timeout=10_000)
-    time.sleep(0.3)
+    page.wait_for_function("window.__drawn.size > 0", timeout=20_000)
+    f1 = page.evaluate("mienTest.view().stage.frames")
+    page.wait_for_function(f"mienTest.view().stage.frames > {f1} + 5", timeout=20_000)
     assert page.evaluate("[...window.__drawn]") == [bots["a"].slot]
     assert not errors_in(page), page.mien_logs
