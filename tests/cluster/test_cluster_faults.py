@@ -211,3 +211,33 @@ async def test_room_full_counts_every_node(seeded: Seeded, nodes: list[NodeProce
         assert all(m.closed is None for m in members)
     finally:
         await stop_all(members)
+
+
+async def test_a_paused_owner_is_fenced(
+    seeded: Seeded, redis_server: RedisServer, nodes: list[NodeProcess]
+):
+    """The owner stops past its lease (SIGSTOP): another node takes the room; when the old
+    owner runs again, its lease-fenced publishes are refused, it follows the new owner,
+    and no member anywhere applies a frame of the old ownership after the new one's."""
+    room = seeded.room()
+    members = await members_on(room, nodes)
+    try:
+        owner = owner_of(redis_server, room)
+        old = next(n for n in nodes if n.name == owner)
+        os.kill(old.proc.pid, signal.SIGSTOP)
+        try:
+            await asyncio.sleep(3.5)  # past the 2.5 s lease
+            assert owner_of(redis_server, room) != owner
+        finally:
+            os.kill(old.proc.pid, signal.SIGCONT)
+        t0 = time.monotonic()
+        took = await wait_until(
+            lambda: in_sync(members, t0), SYNC_BOUND_S + 3, why=lambda: report(members, t0)
+        )
+        print(f"paused owner: {owner} -> {owner_of(redis_server, room)}; all six in sync "
+              f"{took:.2f} s after it ran again")  # fmt: skip
+        assert took <= SYNC_BOUND_S
+        assert len({m.epoch for m in members}) == 1
+        clean(members)
+    finally:
+        await stop_all(members)
