@@ -42,6 +42,10 @@ async def _hog(stop: asyncio.Event, busy: float, free: float) -> None:
         await asyncio.sleep(free)
 
 
+# Timing on a shared 2-core machine: a stall of the whole test process (seen: 0.2 s at load
+# 15) costs frames whatever the server does, so a failed run is retried; the old pacing fails
+# every run (15.7-19.0 frames a second, p95 gap 2.45-3.0 ticks, three runs at load 15).
+@pytest.mark.flaky(reruns=2)
 async def test_a_late_loop_keeps_a_big_room_at_the_tick_rate() -> None:
     # 2 members within 60 writes a second: the room paces itself like one of 1000 members
     # at the default 30,000 (one frame a tick, no faster)
@@ -65,13 +69,14 @@ async def test_a_late_loop_keeps_a_big_room_at_the_tick_rate() -> None:
         finally:
             stop.set()
             await asyncio.gather(*tasks)
-        gaps = [(b - a) / TICK for a, b in itertools.pairwise(arrivals)]
+        gaps = sorted((b - a) / TICK for a, b in itertools.pairwise(arrivals))
         fps = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
-        # a loop up to 14 ms late before every frame: the grid holds 30 frames a second
-        # (timing each frame from when the last one ran, stretched up to two ticks, gave
-        # 18.6); the margins are for a loaded test machine
-        assert fps >= 27.0, f"{fps:.1f} frames a second, gaps {sorted(gaps)[-5:]}"
-        assert max(gaps) <= 3.0, f"largest gap {max(gaps):.2f} ticks"
+        p95 = gaps[int(0.95 * len(gaps))]
+        # a loop up to 14 ms late before every frame: the grid holds 30 frames a second,
+        # gaps about a tick (29.8 frames a second, p95 gap 1.47 ticks); timing each frame
+        # from when the last one ran, stretched up to two ticks, gave 15.7-19.0 and 2.45-3.0
+        assert fps >= 27.0, f"{fps:.1f} frames a second, largest gaps {gaps[-5:]}"
+        assert p95 <= 2.0, f"p95 gap {p95:.2f} ticks, largest {gaps[-5:]}"
         await driver.ws.close()
         await reader.ws.close()
 
