@@ -51,7 +51,8 @@ def test_openapi_declares_every_error(client: httpx.Client) -> None:
         if "requestBody" in op:
             assert {"400", "413", "422"} <= codes, (method, path)
     schemes = doc["components"]["securitySchemes"]
-    assert set(schemes) >= {"OwnerToken", "ApiKey", "RoomKey"}
+    assert set(schemes) >= {"OwnerToken", "RoomKey"}
+    assert "ApiKey" not in schemes  # declared only with MIEN_API_KEY (test_openapi_contract)
 
 
 def test_method_not_allowed_lists_every_method(client: httpx.Client) -> None:
