@@ -88,7 +88,9 @@ class Bots:
         from mien_server import auth
 
         token = auth.sign(SECRET, "join", room, avatars, ttl_s=3600.0)
-        self.ws = connect(url.replace("http", "ws", 1) + f"/ws?token={token}", max_size=None)
+        # entered by hand: the connection outlives this constructor (closed in close())
+        self._cm = connect(url.replace("http", "ws", 1) + f"/ws?token={token}", max_size=None)
+        self.ws = self._cm.__enter__()
         self.ws.send(encode_control(Hello(PROTOCOL_VERSION, token)))
         self.slots: list[int] = []
         deadline = time.monotonic() + 30
@@ -133,11 +135,12 @@ class Bots:
     def close(self) -> None:
         self.stop.set()
         self.sender.join(5)
-        self.ws.close()
+        self._cm.__exit__(None, None, None)
 
 
 def wait_drawn(page: Any, n: int, logs: list[str], limit_s: float = 300) -> None:
     deadline = time.monotonic() + limit_s
+    last = None
     while True:
         got = page.evaluate(
             """(() => { try { const m = mienTest.members();
@@ -145,6 +148,9 @@ def wait_drawn(page: Any, n: int, logs: list[str], limit_s: float = 300) -> None
         )
         if got == n:
             return
+        if got != last:
+            print(f"  {got} of {n} faces drawn", file=sys.stderr, flush=True)
+            last = got
         if time.monotonic() > deadline:
             raise RuntimeError(f"{got} of {n} faces drawn in {limit_s:.0f} s; log: {logs[-10:]}")
         time.sleep(0.25)
