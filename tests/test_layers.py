@@ -76,6 +76,7 @@ def test_the_mien_command_is_the_top_package_and_gathers_every_subcommand() -> N
         "fit",
         "render",
         "serve",
+        "migrate",
         "bot",
         "record",
         "replay",
