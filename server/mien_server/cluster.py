@@ -560,6 +560,8 @@ class ClusterRoom:
         """Seat our members again (same slots where free) after ``Room.reset``."""
         room = self.rr.room
         for local in list(self.locals.values()):
+            if not own and local.mid in self.joining:
+                continue  # not seated yet: the owner seats it (the sync names it)
             try:
                 slots, _ = room.join(local.conn, local.avatars, local.version, at=local.slots)
             except RoomError as exc:
@@ -577,6 +579,24 @@ class ClusterRoom:
                     if state is not None:
                         room.update_block(local.conn, slot, blocks.join(state))
                 local.state.clear()
+
+    def _reslot(self, local: Local, seats: dict[str, int]) -> None:
+        """(follower) the owner seated our member at other slots than it had here (a
+        re-registration under a new owner): seat it here the same way."""
+        room = self.rr.room
+        if local.conn not in room.members:
+            return
+        room.leave(local.conn)
+        try:
+            room.join(local.conn, local.avatars, local.version, at=seats)
+        except RoomError as exc:
+            self._close(local, exc.close_code, str(exc))
+            return
+        held = local.state
+        local.state = {
+            seats[a]: held[old] for a, old in local.slots.items() if old in held and a in seats
+        }
+        local.slots = seats
 
     def resync_all(self) -> None:
         """The pub/sub connection came back: messages may be lost. An owner starts a new
@@ -650,9 +670,8 @@ class ClusterRoom:
             raise
         finally:
             self.joining.pop(local.mid, None)
-        if conn not in room.members:  # re-seated meanwhile when we became owner
-            at = dict(local.slots) or {a: s for (a, _), s in zip(avatars, slots, strict=False)}
-            slots, _ = room.join(conn, avatars, version, at=at)
+        if conn not in room.members:  # (else seated meanwhile when we became owner)
+            slots, _ = room.join(conn, avatars, version, at=local.slots)
         local.slots = {room.seats[s].avatar_id: s for s in slots}
         return slots, []
 
@@ -840,10 +859,16 @@ class ClusterRoom:
         self.kick.set()
         payloads, pos = _read_blobs(data, _DOWN.size)
         ctl: dict[str, Any] = json.loads(data[pos:]) if pos < len(data) else {}
-        for mid, slots in ctl.get("seated", {}).items():
+        for mid, seats in ctl.get("seated", {}).items():
+            local = self.by_mid.get(mid)
+            if local is None:
+                continue
             fut = self.joining.get(mid)
             if fut is not None and not fut.done():
-                fut.set_result(tuple(slots))
+                local.slots = dict(seats)
+                fut.set_result(tuple(sorted(seats.values())))
+            elif local.slots != seats:
+                self._reslot(local, dict(seats))
         for mid, (code, reason) in ctl.get("refused", {}).items():
             fut = self.joining.get(mid)
             if fut is not None and not fut.done():
@@ -947,7 +972,7 @@ class ClusterRoom:
             rr.changed()
             return
         self.remotes[key] = self.loop.time()
-        self.ctl.setdefault("seated", {})[key.mid] = list(slots)
+        self.ctl.setdefault("seated", {})[key.mid] = {room.seats[s].avatar_id: s for s in slots}
         for old in displaced:
             if isinstance(old, Connection):
                 self.rt_close(old, CloseCode.POLICY_VIOLATION, TAKEN_OVER)

@@ -80,7 +80,7 @@ class Settings(BaseSettings):
     # node serves its rooms alone. Every node of a cluster shares the store and secret.
     redis_url: str | None = None
     node_name: str | None = None  # this node's name in Redis; default host-pid-random
-    cluster_lease_s: float = Field(default=2.5, gt=0.5)  # a room owner's lease (renewed 1/s)
+    cluster_lease_s: float = Field(default=2.0, gt=0.5)  # a room owner's lease (renewed 1/s)
     presence_ttl_s: float = Field(default=1.5, gt=0.5)  # a member of a dead node leaves then
     # "owner" (the design); "naive": every node publishes every update (bench only)
     cluster_design: Literal["owner", "naive"] = "owner"

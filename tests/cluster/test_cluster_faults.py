@@ -81,8 +81,9 @@ async def test_kill_a_follower(seeded: Seeded, redis_server: RedisServer, nodes:
         print(f"follower kill: its members left in {took:.2f} s; "
               f"frame rate {rate_before:.0f} -> {rate_after:.0f} /s")  # fmt: skip
         assert took <= SYNC_BOUND_S
-        # the others kept their frames (no stall while the dead node's members went)
-        assert rate_after >= 0.5 * rate_before
+        # the others kept their frames (no stall while the dead node's members went): at
+        # least half a tick rate (frames follow changes; four drivers change less than six)
+        assert rate_after >= 0.5 * min(rate_before, 30.0)
         assert all(max_gap(m, t0, t0 + 2.0) < 0.5 for m in rest)
         clean(rest)
     finally:
@@ -226,7 +227,7 @@ async def test_a_paused_owner_is_fenced(
         old = next(n for n in nodes if n.name == owner)
         os.kill(old.proc.pid, signal.SIGSTOP)
         try:
-            await asyncio.sleep(3.5)  # past the 2.5 s lease
+            await asyncio.sleep(3.5)  # past the 2 s lease
             assert owner_of(redis_server, room) != owner
         finally:
             os.kill(old.proc.pid, signal.SIGCONT)
