@@ -229,7 +229,11 @@ def server(data_dir: Path, n: int) -> ServerProcess:
     os.environ["MIEN_RATE_PER_S"] = str(90 * n)
     os.environ["MIEN_RATE_BURST"] = str(120 * n)
     srv = ServerProcess(data_dir, tick_hz=TICK_HZ)
-    srv.start(timeout_s=60)
+    try:
+        srv.start(timeout_s=60)
+    except BaseException:
+        srv.stop()  # one that never answered is still running
+        raise
     return srv
 
 
