@@ -53,8 +53,8 @@ STATES = {
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     srv = ServerProcess(tmp_path_factory.mktemp("server"))
-    srv.start(timeout_s=90)  # a loaded machine (the suite beside other work) starts slowly
     try:
+        srv.start(timeout_s=90)  # a loaded machine (the suite beside other work) starts slowly
         yield srv
     finally:
         srv.stop()
