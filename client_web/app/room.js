@@ -167,7 +167,11 @@ export class RoomView {
     const label = () => `${this.nameOf(m.avatarId)}${own ? " (you)" : ""}`;
     this.stage.seat(slot, m.avatarId, label());
     await this.describe(m.avatarId);
-    if (this.state.members.get(slot) !== m) return;
+    // the slot may have changed hands while we waited: then that join seats it. A Snapshot
+    // that came meanwhile replaces the member objects but not who holds the slot, and
+    // does not count it as joined, so compare the avatar, not the object (else its face
+    // would never load)
+    if (this.state.members.get(slot)?.avatarId !== m.avatarId) return;
     this.stage.seat(slot, m.avatarId, label());
     const assets = this.state.assets.get(m.avatarId);
     if (assets) this.stage.load(m.avatarId, assets);
