@@ -28,8 +28,10 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
+# three workers: the suite mostly waits on real servers and sockets (tests/conftest.py)
+PYTEST_WORKERS ?= 3
 pytest: $(STAMP)
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist loadgroup
 
 nodetest:
 	@if [ -d client_web/test ]; then node --test client_web/test/; else echo "no client_web tests yet"; fi

@@ -42,7 +42,7 @@ from .framing import Payload, apply_mask
 from .settings import Settings
 
 log = logging.getLogger("mien.realtime")
-UVICORN_TESTED = ("0.56",)  # uvicorn versions the protocol hook below is tested with
+UVICORN_TESTED = ("0.56", "0.57")  # uvicorn versions the protocol hook below is tested with
 
 # frame bytes the fast path compares against (framing's names, bound here once)
 BINARY_MESSAGE = framing.BINARY_MESSAGE

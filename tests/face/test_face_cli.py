@@ -188,7 +188,7 @@ def test_fit_refuses_to_overwrite_without_force(bundle_dir: Path) -> None:
         (None, ["--expression", "happy=2"], "within 0..1"),
         (None, ["--gaze", "3,0"], "--gaze values must lie within -1..1"),
         (None, ["--out-of-range"], "unrecognized arguments"),
-        (lambda uv: uv["uv"].__setitem__(4, [float("nan"), 0.2]), [], "uv[4]"),
+        (lambda uv: uv["uv"].__setitem__(4, [float("nan"), 0.2]), [], "NaN is not a JSON value"),
         (lambda uv: uv["uv"].pop(), [], "137 coordinates; the mesh has 138 vertices"),
     ],
 )

@@ -1,0 +1,21 @@
+"""How `make test` spreads the suite over pytest-xdist workers (`-n 3 --dist loadgroup`):
+every browser test in one group, so one worker drives Chromium at a time as a user's
+machine would (SwiftShader takes a core and the browser tests time frames), and every
+other file in a group of its own, so its module fixtures (servers, clusters, seeded
+stores) are made once. Most of the suite waits on real processes and sockets, not on the
+CPU, which is why three workers on two cores finish in about half the time of one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+E2E = Path(__file__).parent / "e2e"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        path = Path(str(item.path))
+        group = "browser" if E2E in path.parents else path.stem
+        item.add_marker(pytest.mark.xdist_group(group))
