@@ -31,7 +31,8 @@ typecheck: $(STAMP)
 # three workers: the suite mostly waits on real servers and sockets (tests/conftest.py)
 PYTEST_WORKERS ?= 3
 pytest: $(STAMP)
-	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist loadgroup
+	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist loadgroup -m 'not timing'
+	$(BIN)/pytest -q -m timing
 
 nodetest:
 	@if [ -d client_web/test ]; then node --test client_web/test/; else echo "no client_web tests yet"; fi

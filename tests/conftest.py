@@ -3,7 +3,11 @@ every browser test in one group, so one worker drives Chromium at a time as a us
 machine would (SwiftShader takes a core and the browser tests time frames), and every
 other file in a group of its own, so its module fixtures (servers, clusters, seeded
 stores) are made once. Most of the suite waits on real processes and sockets, not on the
-CPU, which is why three workers on two cores finish in about half the time of one."""
+CPU, which is why three workers on two cores finish in about half the time of one.
+
+The files in TIMING measure time or rates against a bound (p99 under a flood, frames a
+second, a report every 2 s, a drain's deadline): they are marked ``timing`` and `make
+test` runs them after the parallel part, alone, so two other workers cannot move them."""
 
 from __future__ import annotations
 
@@ -12,6 +16,16 @@ from pathlib import Path
 import pytest
 
 E2E = Path(__file__).parent / "e2e"
+TIMING = frozenset(
+    {
+        "test_ws_load",
+        "test_ws_latency",
+        "test_ws_frame_pace",
+        "test_ws_probes",
+        "test_drain",
+        "test_browser_latency",
+    }
+)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -19,3 +33,5 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         path = Path(str(item.path))
         group = "browser" if E2E in path.parents else path.stem
         item.add_marker(pytest.mark.xdist_group(group))
+        if path.stem in TIMING:
+            item.add_marker(pytest.mark.timing)

@@ -393,6 +393,18 @@ def guarded_event_loop() -> asyncio.AbstractEventLoop:
 # -- uvicorn options and the startup check --------------------------------------------------
 
 
+def _module_text(obj: Any) -> str:
+    """The source of the module that defines ``obj``, read as text. (Not
+    ``inspect.getsource``: for a class it parses the module with ``ast``, which on CPython
+    3.11.7 can fail with "AST constructor recursion depth mismatch" when the interpreter's
+    recursion bookkeeping is off — seen under pytest-xdist.)"""
+    path = inspect.getsourcefile(obj)
+    if path is None:
+        raise OSError(f"no source file for {obj!r}")
+    with open(path, encoding="utf-8") as f:
+        return f.read()
+
+
 def guard_hook_problems() -> list[str]:
     """What the guards need of uvicorn's h11 protocol and of asyncio's selector loop and do
     not find; empty when all is there."""
@@ -406,15 +418,15 @@ def guard_hook_problems() -> list[str]:
     ):
         if not callable(getattr(H11Protocol, name, None)):
             problems.append(f"H11Protocol.{name} is gone")
-    src = inspect.getsource(H11Protocol)
+    src = _module_text(H11Protocol)
     for needle in ("self.conn", "self.cycle", "self.client", "self.loop", "self.access_log"):
         if needle not in src:
             problems.append(f"H11Protocol no longer keeps {needle}")
     try:
-        cycle_src = inspect.getsource(
+        cycle_src = _module_text(
             __import__("uvicorn.protocols.http.h11_impl", fromlist=["x"]).RequestResponseCycle
         )
-    except (OSError, AttributeError):
+    except (OSError, AttributeError, TypeError):
         cycle_src = ""
     for needle in ("self.disconnected", "self.message_event", "self.response_started"):
         if needle not in cycle_src:

@@ -164,6 +164,9 @@ def test_happy_on_a_shows_on_b_within_a_tick_and_a_frame(
     assert not errors_in(a) and not errors_in(b), (a.mien_logs, b.mien_logs)
 
 
+# under make test's parallel part the page can miss its wait while two other workers load
+# the 2 cores (seen once in 972); it passes alone
+@pytest.mark.flaky(reruns=2)
 def test_own_controls_reach_the_other_page(
     room_pages: tuple[Any, Any], faces: dict[str, Any]
 ) -> None:
