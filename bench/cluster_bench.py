@@ -48,11 +48,14 @@ from cluster_helpers import (  # noqa: E402
 )
 
 from mien_loadtest.setup import Room, seed_store  # noqa: E402
-from mien_loadtest.wire import counter_gaze  # noqa: E402
-from mien_protocol.codec import encode, encode_control  # noqa: E402
-from mien_protocol.messages import Fields, Hello, StateUpdate  # noqa: E402
+from mien_loadtest.wire import _varint, counter_gaze, gaze_counter, mien_probe  # noqa: E402
+from mien_protocol.codec import encode  # noqa: E402
+from mien_protocol.messages import Fields, SnapshotRequest  # noqa: E402
 
 PROBES = 6  # two per node (in the one-node run, all six there)
+# every member connects from 127.0.0.1: lift the per-address cap (64 by default)
+LIMITS = {"max_connections_per_client": "100000"}
+PROBE_SLOTS = 16  # the probes join first, so they hold the lowest slots (checked)
 
 
 def cpu_s(pid: int) -> float:
@@ -75,47 +78,91 @@ def redis_counters(redis: RedisServer) -> tuple[int, int, int]:
     return calls, inp, out
 
 
-def _load_main(urls: list[str], tokens: list[str], seconds: float) -> None:
-    """Load members: join, drive at 30 Hz, read frames without decoding them."""
-    from websockets.asyncio.client import connect
+def _load_main(urls: list[str], tokens: list[str], seconds: float, ready: Any) -> None:
+    """Load members: join, drive at 30 Hz, read frames without decoding them (headers
+    only; pings, the server's read probes, answered). Raw sockets and one selectors loop,
+    as mien_loadtest's bots: a websockets-library client costs several times the CPU, and
+    on 2 cores that CPU is taken from the nodes measured."""
+    import selectors
+    import socket
+    from urllib.parse import urlsplit
 
-    async def one(url: str, tok: str, i: int) -> None:
-        async with connect(f"{url}/ws?token={tok}", max_queue=None, open_timeout=30) as ws:
-            await ws.send(encode_control(Hello(4, tok)))
-            slot = -1
-            deadline = time.monotonic() + seconds
-            k = 0
+    from mien_loadtest.bots import _connect
+    from mien_loadtest.wire import mien_update
 
-            async def read() -> None:
-                nonlocal slot
-                async for raw in ws:
-                    if isinstance(raw, str) and slot < 0 and '"driven":[' in raw:
-                        slot = int(raw.split('"driven":[')[1].split("]")[0].split(",")[0])
-
-            reader = asyncio.create_task(read())
-            while time.monotonic() < deadline:
-                await asyncio.sleep(1 / 30)
+    sel = selectors.DefaultSelector()
+    socks: list[tuple[socket.socket, int, bytearray]] = []
+    for i, (url, tok) in enumerate(zip(urls, tokens, strict=True)):
+        u = urlsplit(url)
+        cfg = {"host": u.hostname, "port": u.port, "path": "/ws", "target": "mien"}
+        try:
+            sock, slots, buf = _connect(cfg, {"token": tok})
+        except (OSError, ConnectionError) as exc:
+            print(f"load member {i}: {exc}", file=sys.stderr)
+            continue
+        socks.append((sock, slots[0] if slots else -1, buf))
+        sel.register(sock, selectors.EVENT_READ, len(socks) - 1)
+    ready.set()
+    deadline = time.monotonic() + seconds
+    next_tick = time.monotonic()
+    k = 0
+    while time.monotonic() < deadline:
+        if time.monotonic() >= next_tick:
+            k += 1
+            next_tick += 1 / 30
+            for j, (sock, slot, _) in enumerate(socks):
                 if slot >= 0:
-                    k += 1
-                    await ws.send(encode(StateUpdate(slot, Fields(gaze=counter_gaze(k + i))), 4))
-            reader.cancel()
-
-    async def run() -> None:
-        await asyncio.gather(
-            *(one(u, t, i) for i, (u, t) in enumerate(zip(urls, tokens, strict=True))),
-            return_exceptions=True,
-        )
-
-    asyncio.run(run())
+                    msg = mien_update(slot, Fields(gaze=counter_gaze(k + j)))
+                    with contextlib.suppress(OSError):
+                        sock.send(msg)  # latest wins: a full socket skips this tick
+        for key, _ in sel.select(max(0.0, next_tick - time.monotonic())):
+            sock, _, buf = socks[key.data]
+            try:
+                chunk = sock.recv(1 << 18)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                chunk = b""
+            if not chunk:
+                sel.unregister(sock)
+                continue
+            buf += chunk
+            pos = 0
+            while len(buf) - pos >= 2:
+                n, head = buf[pos + 1] & 0x7F, 2
+                if n == 126:
+                    if len(buf) - pos < 4:
+                        break
+                    n, head = int.from_bytes(buf[pos + 2 : pos + 4], "big"), 4
+                elif n == 127:
+                    if len(buf) - pos < 10:
+                        break
+                    n, head = int.from_bytes(buf[pos + 2 : pos + 10], "big"), 10
+                if len(buf) - pos < head + n:
+                    break
+                if buf[pos] & 0x0F == 0x9 and n < 126:  # a ping: answer, as RFC 6455 asks
+                    body = bytes(buf[pos + head : pos + head + n])
+                    with contextlib.suppress(OSError):
+                        sock.send(bytes((0x8A, 0x80 | n, 0, 0, 0, 0)) + body)
+                pos += head + n
+            del buf[:pos]
+    for sock, _, _ in socks:
+        sock.close()
 
 
 class Probe(Member):
-    """A member that notes when each other probe's counter reached it."""
+    """A member that notes when each other probe's counter reached it. It reads frames as
+    the load-test bots do (mien_loadtest.wire.mien_probe: the epoch, the seq and the
+    probes' gaze, from the bytes), not by decoding every entry: six full decoders at
+    30-60 frames a second took most of a core here, and a probe whose loop is behind
+    reports its own queueing as the nodes' latency."""
 
     def __init__(self, *a: Any, **kw: Any) -> None:
         super().__init__(*a, **kw)
         self.peers: list[Probe] = []
         self.samples: dict[str, list[float]] = {}
+        self.counters: dict[int, int] = {}  # probe slot -> counter held
+        self.held: dict[int, list[int]] = {}  # probe slot -> gaze codes (mien_probe)
 
     def note(self) -> None:
         now = time.monotonic()
@@ -127,9 +174,62 @@ class Probe(Member):
                 setattr(self, "_last_" + p.name, k)
                 last.append(now - sent)
 
-    def _frame(self, msg: Any, now: float) -> None:
-        super()._frame(msg, now)
-        self.note()
+    def counter_of(self, avatar: str) -> int | None:
+        for slot, a in self.roster.items():
+            if a == avatar:
+                return self.counters.get(slot)
+        return None
+
+    def holds(self, avatar: str) -> bool:
+        return any(a == avatar and s in self.counters for s, a in self.roster.items())
+
+    async def _read(self) -> None:
+        assert self.ws is not None
+        held, counters = self.held, self.counters
+        try:
+            async for raw in self.ws:
+                now = time.monotonic()
+                if isinstance(raw, str):
+                    self._control(raw)
+                    continue
+                first = raw[0]
+                if first == 0x01:  # a Snapshot
+                    epoch, pos = _varint(raw, 1)
+                    mien_probe(raw, PROBE_SLOTS, held)
+                    counters.clear()
+                    counters.update({s: gaze_counter(*g) for s, g in held.items()})
+                    self.epoch, self.seq, self.synced = (
+                        epoch,
+                        int.from_bytes(raw[pos : pos + 2], "little"),
+                        True,
+                    )
+                    self.snapshots.append((now, epoch))
+                    continue
+                if not first & 0x80 or not self.synced:
+                    continue
+                pos = 1 if first & 0x3F != 63 else _varint(raw, 1)[1]
+                epoch, pos = _varint(raw, pos)
+                seq = int.from_bytes(raw[pos : pos + 2], "little")
+                if epoch != self.epoch:
+                    self.stale += 1
+                elif seq != (self.seq + 1) & 0xFFFF:
+                    self.gaps += 1
+                else:
+                    self.seq = seq
+                    self.frames.append(now)
+                    for slot, k in mien_probe(raw, PROBE_SLOTS, held):
+                        counters[slot] = k
+                    self.note()
+                    continue
+                self.synced = False  # as a client does: ask for a Snapshot
+                await self.ws.send(encode(SnapshotRequest(), self.version))
+        except Exception:
+            pass
+        finally:
+            if self.ws is not None and self.ws.close_code is not None:
+                self.closed = self.ws.close_code
+            elif self.closed is None:
+                self.closed = -1
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -150,25 +250,46 @@ async def measure(
     for p in probes:
         p.peers = [q for q in probes if q is not p]
         await p.start(timeout=30)
-    load = multiprocessing.get_context("spawn").Process(
-        target=_load_main,
-        args=(urls[PROBES:n], list(room.tokens[PROBES:n]), seconds + 8),
-        daemon=True,
-    )
-    load.start()
+    if any(p.slot >= PROBE_SLOTS for p in probes):
+        raise RuntimeError(f"a probe was seated at slot {max(p.slot for p in probes)}")
+    # the load members in two processes (raw sockets, see _load_main)
+    ctx = multiprocessing.get_context("spawn")
+    rest_urls, rest_tokens = urls[PROBES:n], list(room.tokens[PROBES:n])
+    ready = [ctx.Event() for _ in range(2)]
+    loads = [
+        ctx.Process(
+            target=_load_main,
+            args=(rest_urls[k::2], rest_tokens[k::2], seconds + 8, ready[k]),
+            daemon=True,
+        )
+        for k in range(2)
+    ]
+    for load in loads:
+        load.start()
     try:
         since = time.monotonic()
         await wait_until(lambda: in_sync(probes, since), 30)
-        await asyncio.sleep(3.0)  # the load members join and settle
+        for ev in ready:  # the load members have joined
+            await asyncio.to_thread(ev.wait, 120)
+        await asyncio.sleep(2.0)  # and settle
         for p in probes:
             p.samples.clear()
         owner = nodes[0]
         c0, r0 = cpu_s(owner.proc.pid), redis_counters(redis) if redis else (0, 0, 0)
+        pids = {
+            "nodes": [nd.proc.pid for nd in nodes],
+            "load": [ld.pid for ld in loads if ld.pid is not None],
+            "probes": [os.getpid()],
+        }
+        if redis:
+            pids["redis"] = [redis.proc.pid]
+        w0 = {k: sum(cpu_s(p) for p in v) for k, v in pids.items()}
         f0 = len(probes[0].frames)
         t0 = time.monotonic()
         await asyncio.sleep(seconds)
         t1 = time.monotonic()
         c1, r1 = cpu_s(owner.proc.pid), redis_counters(redis) if redis else (0, 0, 0)
+        cores = {k: (sum(cpu_s(p) for p in v) - w0[k]) / (t1 - t0) for k, v in pids.items()}
         frames = max(1, len(probes[0].frames) - f0)
         same: list[float] = []
         cross: list[float] = []
@@ -188,13 +309,15 @@ async def measure(
             "kb_in_per_frame": (r1[1] - r0[1]) / frames / 1000,
             "kb_out_per_frame": (r1[2] - r0[2]) / frames / 1000,
             "stale": sum(p.stale for p in probes),
+            "cores": cores,
         }
         return out
     finally:
         await asyncio.gather(*(p.stop() for p in probes))
-        load.join(15)
-        if load.is_alive():
-            load.kill()
+        for load in loads:
+            load.join(15)
+            if load.is_alive():
+                load.kill()
 
 
 async def failover(nodes: list[NodeProcess], room: Room, redis: RedisServer) -> dict[str, float]:
@@ -235,6 +358,12 @@ def show(r: dict[str, Any]) -> None:
         f"{r['publishes_per_frame']:6.1f} publishes, {r['kb_in_per_frame']:6.2f} kB in, "
         f"{r['kb_out_per_frame']:6.2f} kB out per frame; stale frames {r['stale']}"
     )
+    print(
+        "  "
+        + " " * 26
+        + " CPU cores: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in r.get("cores", {}).items())
+    )
 
 
 async def main() -> None:
@@ -257,7 +386,7 @@ async def main() -> None:
         print(f"cluster bench: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
         results = []
         try:
-            nodes = start_nodes(["solo"], data, "", work)
+            nodes = start_nodes(["solo"], data, "", work, **LIMITS)
             try:
                 solo = await measure("one node", nodes, rooms[0], args.n, args.seconds, None)
                 results.append(solo)
@@ -268,7 +397,9 @@ async def main() -> None:
             if not args.no_naive:
                 designs.append(("naive", "3 nodes, every node pubs"))
             for i, (design, label) in enumerate(designs):
-                nodes = start_nodes(["a", "b", "c"], data, redis.url, work, cluster_design=design)
+                nodes = start_nodes(
+                    ["a", "b", "c"], data, redis.url, work, cluster_design=design, **LIMITS
+                )
                 try:
                     results.append(
                         await measure(label, nodes, rooms[1 + i], args.n, args.seconds, redis)
@@ -280,7 +411,7 @@ async def main() -> None:
             for r in results:
                 show(r)
             if not args.no_faults:
-                nodes = start_nodes(["a", "b", "c"], data, redis.url, work)
+                nodes = start_nodes(["a", "b", "c"], data, redis.url, work, **LIMITS)
                 try:
                     times = await failover(nodes, rooms[3], redis)
                 finally:
@@ -290,7 +421,7 @@ async def main() -> None:
                     print(f"  failover, {what}: members in sync after {s:.2f} s")
             saturated = None
             for j, n in enumerate(args.sweep):
-                nodes = start_nodes(["a", "b", "c"], data, redis.url, work)
+                nodes = start_nodes(["a", "b", "c"], data, redis.url, work, **LIMITS)
                 try:
                     r = await measure("3 nodes", nodes, rooms[4 + j], n, args.seconds, redis)
                 finally:

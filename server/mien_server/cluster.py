@@ -160,6 +160,8 @@ class Local:
     avatars: list[tuple[str, tuple[tuple[str, str], ...]]]
     slots: dict[str, int] = field(default_factory=dict)  # avatar id -> slot
     live: bool = False  # (follower) it holds the owner's current frame
+    lagging: bool = False  # (follower) its socket was full at a frame: resync once it drains
+    asked: float = 0.0  # (follower) when its resync went (0: none outstanding)
     state: dict[int, blocks.Parts] = field(default_factory=dict)  # (follower) slot -> state
 
 
@@ -412,7 +414,7 @@ class ClusterRoom:
         self.joining: dict[str, asyncio.Future[tuple[int, ...]]] = {}
         # owner: remote members, since when; what the next down message tells nodes
         self.remotes: dict[RemoteKey, float] = {}
-        self.ctl: dict[str, dict[str, Any]] = {}
+        self.ctl: dict[str, Any] = {}
         self.hello = False
         # follower: resyncs and leaves for the next uplink; when the owner's frame came
         self.up_ctl: dict[str, Any] = {}
@@ -451,9 +453,8 @@ class ClusterRoom:
                     continue
                 pttl, value = int(got[0]), bytes(got[1]).decode()
                 self.follow(value)
-                late = self.loop.time() - self.sync_at > SYNC_RETRY_S
-                if self.token and late and any(not m.live for m in self.locals.values()):
-                    self.send_sync()  # the owner has not caught them up: ask again
+                if self.token:
+                    self.retry_resyncs()
                 await asyncio.sleep(min(0.25, max(0.005, pttl / 1000 + 0.002)))
             except asyncio.CancelledError:
                 raise
@@ -721,8 +722,25 @@ class ClusterRoom:
         local = self.locals.get(conn)
         if local is not None:
             local.live = False
-            self.up_ctl.setdefault("resync", []).append(local.mid)
-            self.rr.changed()
+            self._ask(local)
+
+    def _ask(self, local: Local) -> None:
+        """(follower) ask the owner for ``local``'s catch-up (a Snapshot) in the next
+        uplink."""
+        local.lagging = False
+        local.asked = self.loop.time()
+        self.up_ctl.setdefault("resync", []).append(local.mid)
+        self.rr.changed()
+
+    def retry_resyncs(self) -> None:
+        """(follower) members whose catch-up has not come within SYNC_RETRY_S ask again
+        (the uplink or the answer was lost; an owner that does not know a member says
+        so, and it joins again). Only those members: the others keep their frames."""
+        now = self.loop.time()
+        for local in self.locals.values():
+            late = local.asked and now - local.asked > SYNC_RETRY_S
+            if late and not local.live and local.mid not in self.joining:
+                self._ask(local)
 
     def displace(self, key: Hashable) -> None:
         """(owner) a member on another node lost its avatar to a newer connection."""
@@ -740,6 +758,7 @@ class ClusterRoom:
     # -- follower: uplink --------------------------------------------------------------------
 
     def _up_join(self, local: Local) -> None:
+        local.asked = self.loop.time()  # its catch-up is awaited from here (retry_resyncs)
         self.up_ctl.setdefault("join", []).append(self._describe(local))
         self.rr.changed()
         self.kick.set()
@@ -755,11 +774,14 @@ class ClusterRoom:
     def send_sync(self) -> None:
         """Register every member of this node with the owner (a new owner, or messages
         lost): it seats the unknown ones, resyncs the known ones, drops the gone ones."""
+        now = self.loop.time()
         for local in self.locals.values():
             local.live = False
+            local.lagging = False
+            local.asked = now
             self._drain_pending(local)
         self.rr.room.pending.clear()
-        self.sync_at = self.loop.time()
+        self.sync_at = now
         self.up_ctl["sync"] = [self._describe(m) for m in self.locals.values()]
         self.up_ctl.pop("join", None)
         self.up_ctl.pop("resync", None)
@@ -877,31 +899,41 @@ class ClusterRoom:
             local = self.by_mid.get(mid)
             if local is not None:
                 self._close(local, code, reason)
-        catchups: dict[str, list[int]] = ctl.get("cu", {})
+        for mid in ctl.get("unknown", ()):  # the owner lost it (e.g. presence expired)
+            local = self.by_mid.get(mid)
+            if local is not None and mid not in self.joining:
+                local.asked = self.loop.time()
+                self._up_join(local)
+        catchups: dict[str, list[Any]] = ctl.get("cu", {})
         frames: dict[str, int] = ctl.get("f", {})
         framed: dict[int, bytes] = {}
         for local in self.locals.values():
             conn = local.conn
             refs = catchups.get(local.mid)
             if refs is not None:
-                out = [payloads[i] for i in refs]
+                out = [_catchup(payloads, r) for r in refs]
                 if not local.live and not any(_is_snapshot(p) for p in out):
                     # it missed frames here and the owner does not know yet: its Roster
                     # now, and no frame until the Snapshot its resync brings
                     conn.send([p for p in out if isinstance(p, str)])
                     continue
                 conn.send(out)
-                local.live = True
+                if any(_is_snapshot(p) for p in out) or local.live:
+                    local.live = True
+                    local.asked = 0.0
                 continue
             if not local.live:
+                # its socket was full at an earlier frame: once it drains, a Snapshot (as
+                # a LAGGING member on one node gets), asked for once, not every frame
+                if local.lagging and conn.writable():
+                    self._ask(local)
                 continue
             i = frames.get(str(local.version))
             if i is None:
                 continue
             if not conn.writable():  # skipped: a Snapshot later, never a backlog
                 local.live = False
-                self.up_ctl.setdefault("resync", []).append(local.mid)
-                self.rr.changed()
+                local.lagging = True
                 continue
             if conn.transport is None:
                 conn.send([payloads[i]])
@@ -945,6 +977,9 @@ class ClusterRoom:
             key = RemoteKey(node, mid)
             if key in room.members:
                 room.resync(key)
+            else:  # not (or no longer) seated here: its node registers it again
+                self.ctl.setdefault("unknown", []).append(mid)
+                rr.changed()
         pos = 0
         driver = room.driver
         merged = 0
@@ -1032,7 +1067,8 @@ class ClusterRoom:
             return i
 
         versions: set[int] = set()
-        cu: dict[str, list[int]] = {}
+        cu: dict[str, list[Any]] = {}
+        parts = room.roster_parts
         for key in self.remotes:
             member = members.get(key)
             if member is None:
@@ -1041,7 +1077,12 @@ class ClusterRoom:
             if payloads is None:
                 versions.add(member.version)
             elif payloads:
-                cu[key.mid] = [ref(p) for p in payloads]
+                refs: list[Any] = []
+                for p in payloads:
+                    split = parts(member, p)
+                    # a Roster with its driven slots: the shared base once, the slots here
+                    refs.append(ref(p) if split is None else [ref(split[0]), split[1]])
+                cu[key.mid] = refs
         ctl: dict[str, Any] = dict(self.ctl)
         self.ctl = {}
         if flush is not None and versions:
@@ -1090,6 +1131,17 @@ class ClusterRoom:
         if mids:
             with contextlib.suppress(RedisError, OSError):
                 await self.node.redis.zrem(self.k_members, *mids)
+
+
+def _catchup(payloads: list[Payload], ref: Any) -> Payload:
+    """One catch-up payload: an index into the message's blobs, or ``[index, slots]`` for
+    a Roster whose base is shared and whose driven slots are spliced in here (as
+    Room.roster_for does)."""
+    if isinstance(ref, int):
+        return payloads[ref]
+    base = payloads[int(ref[0])]
+    assert isinstance(base, str)
+    return base.replace('"driven":[]', f'"driven":[{ref[1]}]', 1)
 
 
 def _is_snapshot(p: Payload) -> bool:

@@ -515,6 +515,21 @@ class Room:
         # JSON strings cannot hold an unescaped quote, so this key occurs exactly once
         return base.replace('"driven":[]', f'"driven":[{driven}]', 1)
 
+    def roster_parts(self, member: MemberState, payload: Payload) -> tuple[str, str] | None:
+        """When ``payload`` is ``roster_for(member)`` with its driven slots spliced in: the
+        shared base (``"driven":[]``) and the slots as written; else None. A cluster owner
+        sends the base once per message and each member's slots beside it, so a burst of
+        joins costs one Roster through Redis, not one per joiner (cluster.py)."""
+        if not isinstance(payload, str) or not member.driven:
+            return None
+        base = self._roster_base.get(member.version)
+        if base is None or payload is base:
+            return None
+        driven = ",".join(str(s) for s in sorted(member.driven))
+        if len(payload) != len(base) + len(driven) or not payload.startswith(base[:16]):
+            return None
+        return base, driven
+
     # -- delivery: latest state wins -------------------------------------------------------
 
     def move(self, member: MemberState, to: Phase) -> None:

@@ -1,0 +1,176 @@
+"""Rooms across nodes, what they cost: three real ``mien serve`` nodes on a redis-server of
+the test's own, a room of up to 48 members.
+
+- A burst of joins on the followers sends each Roster through Redis once per message (its
+  base, and each joiner's driven slots beside it), not once per joiner: the bytes into
+  Redis stay a few Rosters, where one Roster per joiner was O(N^2) for a room filling up.
+- A member on a follower that stops reading is skipped and resynced on its own, as on one
+  node: the other members of that node keep every frame and get no Snapshot (a follower
+  used to re-register all its members each second while any one of them lagged)."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+from cluster_helpers import (
+    SECRET,
+    Member,
+    NodeProcess,
+    RedisServer,
+    free_port,
+    in_sync,
+    report,
+    start_nodes,
+    wait_until,
+)
+from test_cluster_faults import max_gap, owner_of, stop_all
+
+from mien_loadtest.bots import _connect, _read_frame
+from mien_loadtest.setup import Room, seed_store
+from mien_loadtest.wire import client_frame
+from mien_protocol.codec import PROTOCOL_VERSION, encode_control
+from mien_protocol.messages import Hello
+
+ROOM_SIZE = 48
+LIMITS = {"max_connections_per_client": "1000"}  # every member comes from 127.0.0.1
+
+
+@pytest.fixture(scope="module")
+def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Room]]:
+    data = tmp_path_factory.mktemp("cluster-traffic")
+    return data, asyncio.run(seed_store(data, SECRET, 2, ROOM_SIZE, ROOM_SIZE, 255))
+
+
+@pytest.fixture
+def cluster(
+    rooms: tuple[Path, list[Room]], tmp_path: Path
+) -> Iterator[tuple[RedisServer, list[NodeProcess]]]:
+    redis = RedisServer(free_port(), tmp_path).start()
+    try:
+        nodes = start_nodes(["a", "b", "c"], rooms[0], redis.url, tmp_path, **LIMITS)
+        try:
+            yield redis, nodes
+        finally:
+            for n in nodes:
+                n.stop()
+    finally:
+        redis.stop()
+
+
+def bytes_in(redis: RedisServer) -> int:
+    for line in str(redis.command("INFO", "stats")).splitlines():
+        if line.startswith("total_net_input_bytes:"):
+            return int(line.split(":")[1])
+    raise AssertionError("no total_net_input_bytes in INFO")
+
+
+def raw_join(url: str, token: str) -> socket.socket:
+    """A bare websocket member (mien_loadtest's): joined, holding its Snapshot."""
+    host, port = url.split("//")[1].split(":")
+    cfg = {"host": host, "port": int(port), "path": "/ws", "target": "mien"}
+    sock, _, _ = _connect(cfg, {"token": token})
+    return sock
+
+
+def roster_bytes(url: str, token: str) -> int:
+    """The size of the Roster a member joining now gets (the room as it is)."""
+    host, port = url.split("//")[1].split(":")
+    sock = socket.create_connection((host, int(port)), timeout=10)
+    try:
+        sock.sendall(
+            f"GET /ws?token={token} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+            "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+            "Sec-WebSocket-Version: 13\r\n\r\n".encode()
+        )
+        buf = bytearray()
+        while b"\r\n\r\n" not in buf:
+            buf += sock.recv(4096)
+        buf = bytearray(bytes(buf).partition(b"\r\n\r\n")[2])
+        hello = encode_control(Hello(PROTOCOL_VERSION, token))
+        sock.sendall(client_frame(hello.encode(), text=True))
+        while True:
+            op, payload = _read_frame(sock, buf)
+            if op == 0x1 and payload.startswith(b'{"type":"roster"'):
+                return len(payload)
+    finally:
+        sock.close()
+
+
+async def test_a_join_burst_sends_each_roster_once(
+    rooms: tuple[Path, list[Room]], cluster: tuple[RedisServer, list[NodeProcess]]
+) -> None:
+    redis, nodes = cluster
+    room = rooms[1][0]
+    # the owner: the node of the first member
+    first = await Member("m0@a", nodes[0].url, room.tokens[0], room.avatars[0]).start()
+    try:
+        assert owner_of(redis, room) == "a"
+        followers = nodes[1:]
+        joiners = list(range(1, ROOM_SIZE - 1))  # all but the last (measured below)
+        before = bytes_in(redis)
+        with ThreadPoolExecutor(len(joiners)) as pool:
+            socks = list(
+                pool.map(lambda i: raw_join(followers[i % 2].url, room.tokens[i]), joiners)
+            )
+        try:
+            await asyncio.sleep(0.5)  # the last Rosters and Snapshots out
+            into_redis = bytes_in(redis) - before
+            full = roster_bytes(followers[0].url, room.tokens[ROOM_SIZE - 1])
+        finally:
+            for s in socks:
+                s.close()
+        print(
+            f"{len(joiners)} joins on the followers: {into_redis / 1000:.1f} kB into Redis, "
+            f"a whole Roster is {full / 1000:.1f} kB"
+        )
+        # one Roster per joiner would be about len(joiners) / 2 whole Rosters at least
+        assert into_redis < 8 * full, (into_redis, full)
+    finally:
+        await first.stop()
+
+
+async def test_a_stalled_reader_on_a_follower_costs_its_neighbours_nothing(
+    rooms: tuple[Path, list[Room]], cluster: tuple[RedisServer, list[NodeProcess]]
+) -> None:
+    redis, nodes = cluster
+    room = rooms[1][1]
+    members: list[Member] = []
+    for i in range(6):  # two per node, heavy frames (40 weights each) to fill a socket soon
+        node = nodes[i % 3]
+        m = Member(f"m{i}@{node.name}", node.url, room.tokens[i], room.avatars[i], heavy=True)
+        members.append(await m.start())
+    try:
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
+        owner = owner_of(redis, room)
+        follower = next(n for n in nodes if n.name != owner)
+        # a member on the follower that joins, then reads nothing more (a tiny receive
+        # buffer, so its socket fills within a second or two)
+        stalled = await asyncio.to_thread(raw_join, follower.url, room.tokens[6])
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        neighbours = [m for m in members if m.url == follower.url]
+        snapshots = {m.name: len(m.snapshots) for m in members}
+        t0 = time.monotonic()
+        await asyncio.sleep(6.0)  # under send_timeout_s (10 s), after which it is dropped
+        t1 = time.monotonic()
+        stalled.close()
+        for m in members:
+            gap = max_gap(m, t0, t1)
+            got = len(m.snapshots) - snapshots[m.name]
+            print(
+                f"{m.name}: {m.rate(t0, t1):.1f} frames/s, largest gap {gap * 1000:.0f} ms, "
+                f"{got} Snapshots"
+            )
+            assert got == 0, f"{m.name} was resynced {got} times while another member lagged"
+            assert gap < 0.2, f"{m.name} went {gap:.2f} s without a frame"
+            assert m.rate(t0, t1) >= 25
+        assert neighbours, "no member on the follower"
+        assert all(m.stale == 0 and m.gaps == 0 for m in members)
+    finally:
+        await stop_all(members)
