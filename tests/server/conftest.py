@@ -6,15 +6,9 @@ bundle, made once per session."""
 
 from __future__ import annotations
 
-import contextlib
 import io
-import os
-import signal
-import socket
 import sqlite3
-import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,12 +31,7 @@ from portraits import (  # noqa: E402
     HOPPER_NOSE,
     HOPPER_PUPILS,
 )
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from serve_process import ServeProcess  # noqa: E402
 
 
 def db_counts(db: Path) -> dict[str, int]:
@@ -116,75 +105,22 @@ def client(live_server: LiveServer) -> Iterator[httpx.Client]:
         yield c
 
 
-@dataclass
-class ServerProcess:
-    """``mien serve`` as a child process (the real command line)."""
-
-    data_dir: Path
-    port: int
-    proc: subprocess.Popen[bytes]
-    log: Path
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def wait_ready(self, timeout: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"mien serve exited: {self.log.read_text()[-2000:]}")
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(self.url + "/healthz", timeout=1.0).status_code == 200:
-                    return
-            time.sleep(0.1)
-        raise RuntimeError(f"mien serve did not become ready: {self.log.read_text()[-2000:]}")
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(10)
-
-    def terminate(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                self.kill()
-
-
 @pytest.fixture
-def spawn_server(tmp_path: Path) -> Iterator[Callable[..., ServerProcess]]:
-    """``spawn(data_dir, **env)`` -> a ready ``mien serve`` child; all ended after."""
-    children: list[ServerProcess] = []
+def spawn_server(tmp_path: Path) -> Iterator[Callable[..., ServeProcess]]:
+    """``spawn(data_dir, **settings)`` -> a ready ``mien serve`` child (serve_process;
+    ``secret="x"`` is MIEN_SECRET=x); all ended after (SIGTERM, then SIGKILL)."""
+    children: list[ServeProcess] = []
 
-    def spawn(data_dir: Path, **env: str) -> ServerProcess:
-        port = free_port()
+    def spawn(data_dir: Path, **settings: str) -> ServeProcess:
         log = tmp_path / f"serve{len(children)}.log"
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "mien_cli",
-                "serve",
-                "--port",
-                str(port),
-                "--data",
-                str(data_dir),
-            ],
-            stdout=log.open("wb"),
-            stderr=subprocess.STDOUT,
-            env={**os.environ, **{f"MIEN_{k.upper()}": v for k, v in env.items()}},
-        )
-        child = ServerProcess(data_dir, port, proc, log)
+        child = ServeProcess.spawn(data_dir, log, settings=settings)
         children.append(child)
-        child.wait_ready()
+        child.wait_ready(60.0)
         return child
 
     yield spawn
     for child in children:
-        child.terminate()
+        child.stop()
 
 
 # -- sample images -----------------------------------------------------------------

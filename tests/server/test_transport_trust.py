@@ -7,14 +7,11 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import os
 import socket
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import httpx
 import pytest
@@ -29,13 +26,10 @@ from mien_server import redact
 from mien_server.forwarded import TrustedProxies, client_from_chain, forwarded_chain
 from mien_server.settings import Settings
 
+if TYPE_CHECKING:
+    from serve_process import ServeProcess
+
 SECRET = "transport-trust-tests-secret-0123456789abcdef"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def room_and_token(base: str) -> tuple[dict[str, Any], str]:
@@ -72,6 +66,19 @@ async def ws_join(
     return ws
 
 
+def reply_on_last(port: int, n: int, head: bytes) -> bytes:
+    """Open ``n`` connections to 127.0.0.1:``port`` and send ``head`` on the last while
+    the others stay open: the start of its reply."""
+    socks = [socket.create_connection(("127.0.0.1", port)) for _ in range(n)]
+    try:
+        socks[-1].sendall(head)
+        socks[-1].settimeout(5)
+        return socks[-1].recv(200)
+    finally:
+        for s in socks:
+            s.close()
+
+
 async def close_code(ws: ClientConnection) -> int | None:
     with pytest.raises(ConnectionClosed):
         while True:
@@ -82,30 +89,15 @@ async def close_code(ws: ClientConnection) -> int | None:
 # -- finding 4: no token in any log line --------------------------------------------------
 
 
-async def test_tokens_never_reach_the_server_log(tmp_path: Path) -> None:
-    port = free_port()
-    log = tmp_path / "serve.log"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mien_cli", "serve", "--port", str(port), "--data", str(tmp_path)],
-        stdout=log.open("wb"),
-        stderr=subprocess.STDOUT,
-        env={**os.environ, "MIEN_SECRET": SECRET},
-    )
-    base = f"http://127.0.0.1:{port}"
+async def test_tokens_never_reach_the_server_log(
+    spawn_server: Callable[..., ServeProcess], tmp_path: Path
+) -> None:
+    child = spawn_server(tmp_path, secret=SECRET)
+    base = child.url
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            assert proc.poll() is None, log.read_text()[-2000:]
-            try:
-                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < deadline
-            time.sleep(0.1)
         room, tok_query = room_and_token(base)
         _, tok_proto = room_and_token(base)
-        ws_base = base.replace("http", "ws", 1)
+        ws_base = child.ws_url
         a = await ws_join(ws_base, tok_query)  # the token in the URL: uvicorn logs that URL
         b = await ws_join(ws_base, tok_proto, subprotocol=True)
         # a refused token is logged too (its handshake line), and REST with ?token=
@@ -120,9 +112,8 @@ async def test_tokens_never_reach_the_server_log(tmp_path: Path) -> None:
         await b.close()
         time.sleep(0.3)
     finally:
-        proc.terminate()
-        proc.wait(20)
-    text = log.read_text()
+        child.stop()
+    text = child.log.read_text()
     assert "WebSocket /ws?token=[redacted]" in text, text[-3000:]  # the line is there ...
     assert "/healthz?token=[redacted]&invite=" in text
     for secret in (tok_query, tok_proto, room["room_key"], room["invite_token"]):
@@ -212,14 +203,8 @@ async def test_spoofed_forwarded_for_does_not_escape_the_per_address_limit(
         for ws in held:
             await ws.close()
     # the HTTP cap likewise counts the TCP peer, whatever the head says
-    socks = [socket.create_connection(("127.0.0.1", srv.settings.port)) for _ in range(3)]
-    try:
-        socks[2].sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Forwarded-For: 10.9.9.9\r\n\r\n")
-        socks[2].settimeout(5)
-        assert socks[2].recv(200).startswith(b"HTTP/1.1 429 ")
-    finally:
-        for s in socks:
-            s.close()
+    head = b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Forwarded-For: 10.9.9.9\r\n\r\n"
+    assert reply_on_last(srv.settings.port, 3, head).startswith(b"HTTP/1.1 429 ")
 
 
 async def test_a_trusted_proxy_is_believed(server_factory: Callable[..., Any]) -> None:
@@ -251,11 +236,5 @@ async def test_a_trusted_proxy_is_believed(server_factory: Callable[..., Any]) -
         for ws in held:
             await ws.close()
     # a trusted proxy's own connections are not capped per address (it carries many)
-    socks = [socket.create_connection(("127.0.0.1", srv.settings.port)) for _ in range(4)]
-    try:
-        socks[3].sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
-        socks[3].settimeout(5)
-        assert socks[3].recv(200).startswith(b"HTTP/1.1 200 ")
-    finally:
-        for s in socks:
-            s.close()
+    head = b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+    assert reply_on_last(srv.settings.port, 4, head).startswith(b"HTTP/1.1 200 ")
