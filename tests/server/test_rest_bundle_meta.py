@@ -10,6 +10,7 @@ import json
 import logging
 import secrets
 import sqlite3
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -64,38 +65,25 @@ BAD_SOURCE: list[tuple[str, dict[str, Any], str]] = [
 
 
 @pytest.mark.parametrize(
-    ("change", "field"),
-    [pytest.param(c, f, id=i) for i, c, f in BAD_META],
+    ("edit", "change", "field"),
+    [pytest.param(with_meta, c, f, id=i) for i, c, f in BAD_META]
+    + [pytest.param(with_source, c, f, id=f"source: {i}") for i, c, f in BAD_SOURCE],
 )
-def test_bad_avatar_json_refused_before_anything_is_stored(
+def test_bad_avatar_json_refused_naming_the_field_before_anything_is_stored(
     live_server: LiveServer,
     client: httpx.Client,
     astronaut_bundle: dict[str, bytes],
+    edit: Callable[..., dict[str, bytes]],
     change: dict[str, Any],
     field: str,
 ) -> None:
+    """avatar.json changed (``with_meta``) or its ``source`` (``with_source``): a 422
+    naming the field, nothing stored, and the list still answers."""
     before = live_server.counts()
-    err = refused(upload(client, with_meta(astronaut_bundle, **change)), 422, "bad_bundle")
+    err = refused(upload(client, edit(astronaut_bundle, **change)), 422, "bad_bundle")
     assert f"field '{field}" in err["message"], err
     assert live_server.counts() == before
     assert client.get("/api/avatars").status_code == 200
-
-
-@pytest.mark.parametrize(
-    ("change", "field"),
-    [pytest.param(c, f, id=i) for i, c, f in BAD_SOURCE],
-)
-def test_bad_source_refused_naming_the_field(
-    live_server: LiveServer,
-    client: httpx.Client,
-    astronaut_bundle: dict[str, bytes],
-    change: dict[str, Any],
-    field: str,
-) -> None:
-    before = live_server.counts()
-    err = refused(upload(client, with_source(astronaut_bundle, **change)), 422, "bad_bundle")
-    assert f"field '{field}" in err["message"], err
-    assert live_server.counts() == before
 
 
 def test_non_finite_numbers_refused(
