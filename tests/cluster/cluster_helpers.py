@@ -1,27 +1,21 @@
 """Real parts for the cluster tests and bench: a redis-server of our own on a free port
-(never the shared 127.0.0.1:6379), ``mien serve`` nodes sharing one SQLite store, the
-secret and that Redis, and room members that are real websocket clients: each drives
-one avatar with a counter in its gaze (30 Hz) and reads every frame, checking what a
-client checks (epoch and seq: a stale or skipped frame is counted, and answered with a
-SnapshotRequest as a client does)."""
+(never the shared 127.0.0.1:6379; redis_process.RedisServer), ``mien serve`` nodes
+(serve_process.ServeProcess) sharing one SQLite store, the secret and that Redis, and
+room members that are real websocket clients: each drives one avatar with a counter in
+its gaze (30 Hz) and reads every frame, checking what a client checks (epoch and seq: a
+stale or skipped frame is counted, and answered with a SnapshotRequest as a client
+does)."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import os
-import shutil
-import signal
-import socket
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import httpx
-import pytest
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed
 
@@ -41,161 +35,37 @@ from mien_protocol.messages import (
 )
 from mien_protocol.quant import apply_delta
 
+# tests/, for serve_process and redis_process: pytest puts it on sys.path (pythonpath in
+# pyproject.toml); bench/cluster_bench.py puts only tests/cluster there
+_TESTS = str(Path(__file__).resolve().parents[1])
+if _TESTS not in sys.path:
+    sys.path.append(_TESTS)
+
+from redis_process import RedisServer  # noqa: E402
+from serve_process import ServeProcess, free_port  # noqa: E402
+
 SECRET = "cluster-test-secret-of-forty-bytes-0123"
+# what the cluster tests and bench/cluster_bench.py import from here (RedisServer and
+# free_port are redis_process's and serve_process's)
+__all__ = ["SECRET", "Member", "NodeProcess", "RedisServer", "free_port", "in_sync"]
+__all__ += ["report", "spawn_node", "start_nodes", "wait_until"]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def redis_binary() -> str:
-    """redis-server's path; a skip without it (a failure under CI=true)."""
-    path = shutil.which("redis-server")
-    if path is None:
-        if os.environ.get("CI") == "true":
-            pytest.fail("redis-server is not installed (the cluster tests need it)")
-        pytest.skip("redis-server is not installed")
-    return path
-
-
-@dataclass
-class RedisServer:
-    """redis-server on ``port``, no persistence, DEBUG allowed from localhost."""
-
-    port: int
-    workdir: Path
-    proc: subprocess.Popen[bytes] | None = None
+class NodeProcess(ServeProcess):
+    """One ``mien serve`` of the cluster (serve_process.ServeProcess): ``url`` is its
+    websocket base, what Member and bench/cluster_bench.py connect to; ``http`` its HTTP
+    base."""
 
     @property
     def url(self) -> str:
-        return f"redis://127.0.0.1:{self.port}/0"
-
-    def start(self) -> RedisServer:
-        args = [
-            redis_binary(),
-            "--port", str(self.port),
-            "--bind", "127.0.0.1",
-            "--save", "",
-            "--appendonly", "no",
-            "--enable-debug-command", "local",
-            "--dir", str(self.workdir),
-        ]  # fmt: skip
-        log = (self.workdir / f"redis-{self.port}.log").open("ab")
-        self.proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            with contextlib.suppress(OSError):
-                if self.command("PING") == "PONG":
-                    return self
-            time.sleep(0.02)
-        raise RuntimeError("redis-server did not start")
-
-    def command(self, *args: str, timeout: float = 5.0) -> Any:
-        """One command over a raw socket (RESP), the reply decoded simply."""
-        out = b"*%d\r\n" % len(args) + b"".join(
-            b"$%d\r\n%s\r\n" % (len(a.encode()), a.encode()) for a in args
-        )
-        with socket.create_connection(("127.0.0.1", self.port), timeout=timeout) as s:
-            s.sendall(out)
-            f = s.makefile("rb")
-            return _resp(f)
-
-    def shutdown(self) -> None:
-        """SHUTDOWN NOSAVE: the server exits and keeps nothing."""
-        with contextlib.suppress(OSError):
-            self.command("SHUTDOWN", "NOSAVE")
-        if self.proc is not None:
-            self.proc.wait(10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
-
-
-def _resp(f: Any) -> Any:
-    line = f.readline()
-    if not line:
-        raise OSError("connection closed")
-    kind, rest = line[:1], line[1:-2]
-    if kind == b"+":
-        return rest.decode()
-    if kind == b"-":
-        raise RuntimeError(rest.decode())
-    if kind == b":":
-        return int(rest)
-    if kind == b"$":
-        n = int(rest)
-        if n < 0:
-            return None
-        data = f.read(n + 2)[:-2]
-        return data.decode(errors="replace")
-    if kind == b"*":
-        n = int(rest)
-        return None if n < 0 else [_resp(f) for _ in range(n)]
-    raise OSError(f"bad reply {line!r}")
-
-
-@dataclass
-class NodeProcess:
-    """One ``mien serve`` of the cluster."""
-
-    name: str
-    port: int
-    proc: subprocess.Popen[bytes]
-    log: Path
-
-    @property
-    def url(self) -> str:
-        return f"ws://127.0.0.1:{self.port}"
-
-    @property
-    def http(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def wait_ready(self, timeout: float = 120.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"node {self.name} exited: {self.log.read_text()[-3000:]}")
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(self.http + "/healthz", timeout=1.0).status_code == 200:
-                    return
-            time.sleep(0.05)
-        raise RuntimeError(f"node {self.name} did not start: {self.log.read_text()[-3000:]}")
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGKILL)
-        self.proc.wait(10)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                self.kill()
+        return self.ws_url
 
 
 def spawn_node(name: str, data_dir: Path, redis_url: str, logdir: Path, **env: str) -> NodeProcess:
     port = free_port()
+    settings = {"secret": SECRET, "redis_url": redis_url, "node_name": name, **env}
     log = logdir / f"node-{name}-{port}.log"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mien_cli", "serve", "--port", str(port), "--data", str(data_dir)],
-        stdout=log.open("wb"),
-        stderr=subprocess.STDOUT,
-        env={
-            **os.environ,
-            "MIEN_SECRET": SECRET,
-            "MIEN_REDIS_URL": redis_url,
-            "MIEN_NODE_NAME": name,
-            **{f"MIEN_{k.upper()}": v for k, v in env.items()},
-        },
-    )
-    return NodeProcess(name, port, proc, log)
+    return NodeProcess.spawn(data_dir, log, name=name, port=port, settings=settings)
 
 
 def start_nodes(
@@ -204,10 +74,10 @@ def start_nodes(
     # the first alone: it migrates the store; the others start together once it is up
     nodes = [spawn_node(names[0], data_dir, redis_url, logdir, **env)]
     try:
-        nodes[0].wait_ready()
+        nodes[0].wait_ready(120.0)
         nodes += [spawn_node(n, data_dir, redis_url, logdir, **env) for n in names[1:]]
         for n in nodes[1:]:
-            n.wait_ready()
+            n.wait_ready(120.0)
     except BaseException:
         for n in nodes:
             n.stop()
