@@ -1,6 +1,7 @@
-"""Real deployments for the deploy tests: ``mien serve`` child processes sharing one
-data folder (one SQLite store, one secret), haproxy started with docker/haproxy.cfg on
-free ports, and a store seeded with a room and fitted avatars before the nodes start."""
+"""Real deployments for the deploy tests: ``mien serve`` child processes
+(serve_process.ServeProcess) sharing one data folder (one SQLite store, one secret),
+haproxy started with docker/haproxy.cfg on free ports, and a store seeded with a room and
+fitted avatars before the nodes start."""
 
 from __future__ import annotations
 
@@ -8,11 +9,8 @@ import contextlib
 import csv
 import io
 import os
-import shutil
 import signal
-import socket
 import subprocess
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -20,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
-import pytest
+from serve_process import ServeProcess, end, free_port, need_program, without_mien
 
 from mien_client.access import RoomAccess
 from mien_client.rest import Credentials
@@ -30,88 +28,31 @@ HAPROXY_CFG = ROOT / "docker" / "haproxy.cfg"
 SECRET = "deploy-test-secret-" + "x" * 24
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def haproxy_binary() -> str:
     """haproxy's path; a skip without it, a failure under CI=true (.ci/run installs it)."""
-    found = shutil.which("haproxy") or (
-        "/usr/sbin/haproxy" if os.access("/usr/sbin/haproxy", os.X_OK) else None
-    )
-    if found is None:
-        msg = "haproxy is not installed (apt-get install haproxy)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
-    return found
+    return need_program("haproxy", "apt-get install haproxy", "/usr/sbin/haproxy")
 
 
-def node_env(**extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MIEN_")}
+def node_env() -> dict[str, str]:
+    """This environment without its MIEN_* variables, plus the deployment's secret and the
+    session's private room book (session_state.private_state)."""
+    env = without_mien()
     env.update({"MIEN_SECRET": SECRET, "MIEN_ROOMS": os.environ.get("MIEN_ROOMS", "")})
-    env.update(extra)
     return env
 
 
-@dataclass
-class Node:
-    """One ``mien serve`` child (the real command line)."""
-
-    name: str
-    port: int
-    proc: subprocess.Popen[bytes]
-    log: Path
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def text(self) -> str:
-        return self.log.read_text(errors="replace")[-4000:]
-
-    def readyz(self) -> tuple[int, dict[str, Any]]:
-        r = httpx.get(self.url + "/readyz", timeout=2.0)
-        return r.status_code, r.json()
-
-    def wait_ready(self, timeout: float = 150.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise AssertionError(f"{self.name} exited {self.proc.returncode}: {self.text()}")
-            with contextlib.suppress(httpx.HTTPError):
-                if self.readyz()[0] == 200:
-                    return
-            time.sleep(0.1)
-        raise AssertionError(f"{self.name} never became ready: {self.text()}")
-
-    def sigterm(self) -> float:
-        """Send SIGTERM; returns the monotonic time it was sent."""
-        os.kill(self.proc.pid, signal.SIGTERM)
-        return time.monotonic()
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-
-
-def start_node(name: str, data_dir: Path, logs: Path, **env: str) -> Node:
-    port = free_port()
-    log = logs / f"{name}.log"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mien_cli", "serve", "--port", str(port), "--data", str(data_dir)],
-        stdout=log.open("wb"),
-        stderr=subprocess.STDOUT,
-        env=node_env(**{f"MIEN_{k.upper()}": v for k, v in env.items()}),
+def start_node(name: str, data_dir: Path, logs: Path, **settings: str) -> ServeProcess:
+    """A ``mien serve`` child (not waited for): ready means /readyz 200, and ``stop()``
+    is SIGINT, which stops at once (SIGTERM, ``sigterm()``, is the drain under test)."""
+    return ServeProcess.spawn(
+        data_dir,
+        logs / f"{name}.log",
+        name=name,
+        env=node_env(),
+        settings=settings,
+        ready_path="/readyz",
+        stop_signal=signal.SIGINT,
     )
-    return Node(name, port, proc, log)
 
 
 @dataclass
@@ -149,16 +90,10 @@ class Haproxy:
         raise AssertionError(f"haproxy servers {seen}, wanted {status}")
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
+        end(self.proc, grace=10.0)
 
 
-def start_haproxy(nodes: Sequence[Node], logs: Path) -> Haproxy:
+def start_haproxy(nodes: Sequence[ServeProcess], logs: Path) -> Haproxy:
     binary = haproxy_binary()
     port, stats = free_port(), free_port()
     env = {
@@ -217,57 +152,10 @@ async def seed(data_dir: Path, fitted: Any, avatars: int) -> Seeded:
     return Seeded(RoomAccess(room.id, key), tuple(creds))
 
 
-def ws_connections(node: Node) -> int:
+def ws_connections(node: ServeProcess) -> int:
     """The node's open websockets (its /metrics gauge)."""
     text = httpx.get(node.url + "/metrics", timeout=2.0).text
     for line in text.splitlines():
         if line.startswith("mien_ws_connections "):
             return int(float(line.split()[1]))
     raise AssertionError("no mien_ws_connections in /metrics")
-
-
-@dataclass
-class Redis:
-    port: int
-    proc: subprocess.Popen[bytes]
-
-    @property
-    def url(self) -> str:
-        return f"redis://127.0.0.1:{self.port}/0"
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-
-
-def start_redis(logs: Path) -> Redis:
-    """A redis-server of the test's own on a free port, nothing kept on disk (never the
-    shared one at 6379); a skip without the binary, a failure under CI=true."""
-    binary = shutil.which("redis-server")
-    if binary is None:
-        msg = "redis-server is not installed (apt-get install redis-server)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(msg)
-        pytest.skip(msg)
-    port = free_port()
-    log = logs / "redis.log"
-    proc = subprocess.Popen(
-        [binary, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no"]
-        + ["--dir", str(logs)],
-        stdout=log.open("wb"),
-        stderr=subprocess.STDOUT,
-    )
-    deadline = time.monotonic() + 10
-    while True:
-        assert proc.poll() is None, log.read_text()
-        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.5) as s:
-            s.sendall(b"PING\r\n")
-            if s.recv(16).startswith(b"+PONG"):
-                return Redis(port, proc)
-        assert time.monotonic() < deadline, log.read_text()
-        time.sleep(0.05)

@@ -24,6 +24,7 @@ import pytest
 import yaml
 from deploy_helpers import haproxy_binary
 from dockerfile import read
+from serve_process import without_mien
 
 from mien_server.settings import Settings
 
@@ -219,33 +220,27 @@ def test_mien_migrate_brings_a_fresh_postgresql_database_to_head_once(tmp_path: 
         finally:
             await con.close()
 
+    def migrate(url: str, timeout: float) -> subprocess.CompletedProcess[str]:
+        """``mien migrate`` with MIEN_DATABASE_URL=url and no other MIEN_* variable."""
+        return subprocess.run(
+            [sys.executable, "-m", "mien_cli", "migrate"],
+            env={**without_mien(), "MIEN_DATABASE_URL": url},
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
+
     asyncio.run(admin(f'CREATE DATABASE "{db}"'))
     try:
-        env = {k: v for k, v in os.environ.items() if not k.startswith("MIEN_")}
-        env["MIEN_DATABASE_URL"] = f"postgresql+asyncpg://{PG[2]}@{PG[0]}:{PG[1]}/{db}"
         head = ScriptDirectory.from_config(alembic_config()).get_current_head()
         for _ in range(2):  # a second run (a restarted migrate service) changes nothing
-            r = subprocess.run(
-                [sys.executable, "-m", "mien_cli", "migrate"],
-                env=env,
-                cwd=tmp_path,
-                capture_output=True,
-                text=True,
-                timeout=120,
-            )
+            r = migrate(f"postgresql+asyncpg://{PG[2]}@{PG[0]}:{PG[1]}/{db}", 120)
             assert r.returncode == 0, r.stderr
             assert f"/{db} is at revision {head}" in r.stdout
             assert asyncio.run(version()) == head
         # and a database it cannot reach is one clear line and exit 1
-        env["MIEN_DATABASE_URL"] = f"postgresql+asyncpg://{PG[2]}:pw@{PG[0]}:1/{db}"
-        r = subprocess.run(
-            [sys.executable, "-m", "mien_cli", "migrate"],
-            env=env,
-            cwd=tmp_path,
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        r = migrate(f"postgresql+asyncpg://{PG[2]}:pw@{PG[0]}:1/{db}", 60)
         assert r.returncode == 1
         assert "mien migrate: cannot migrate" in r.stderr and ":***@" in r.stderr
         assert "pw@" not in r.stderr

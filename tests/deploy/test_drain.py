@@ -12,7 +12,8 @@ from typing import Any
 
 import httpx
 import pytest
-from deploy_helpers import Node, seed, start_node
+from deploy_helpers import seed, start_node
+from serve_process import ServeProcess
 from websockets.asyncio.client import connect
 from websockets.exceptions import InvalidStatus
 
@@ -28,7 +29,7 @@ DRAIN_S = 4.0
 DELAY_S = 1.0
 
 
-async def wait_exit(node: Node, since: float, limit: float) -> float:
+async def wait_exit(node: ServeProcess, since: float, limit: float) -> float:
     while node.proc.poll() is None:
         assert time.monotonic() - since < limit + 3, f"still running: {node.text()}"
         await asyncio.sleep(0.05)

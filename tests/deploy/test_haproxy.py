@@ -17,15 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from deploy_helpers import (
-    Haproxy,
-    Node,
-    seed,
-    start_haproxy,
-    start_node,
-    start_redis,
-    ws_connections,
-)
+from deploy_helpers import Haproxy, seed, start_haproxy, start_node, ws_connections
+from redis_process import RedisServer
+from serve_process import ServeProcess, free_port
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
@@ -43,7 +37,7 @@ MEMBERS = 6
 VIEWERS = 8
 
 
-def wait_down(lb: Haproxy, node: Node, since: float) -> tuple[float, dict[str, str], bool]:
+def wait_down(lb: Haproxy, node: ServeProcess, since: float) -> tuple[float, dict[str, str], bool]:
     """Poll haproxy until ``node``'s server is DOWN -> (seconds since ``since``, its stats
     row, whether the node's process was still running just before that poll)."""
     while time.monotonic() - since < DRAIN_S:
@@ -70,7 +64,7 @@ async def test_haproxy_spreads_joins_takes_a_draining_node_out_and_its_members_r
 ) -> None:
     data = tmp_path / "data"
     seeded = await seed(data, fitted, MEMBERS)
-    redis = start_redis(tmp_path)
+    redis = RedisServer(free_port(), tmp_path).start()
     env = {"drain_s": str(DRAIN_S), "drain_delay_s": str(DELAY_S), "redis_url": redis.url}
     nodes = [start_node(f"mien{i}", data, tmp_path, node_name=f"mien{i}", **env) for i in (1, 2, 3)]
     lb = None
