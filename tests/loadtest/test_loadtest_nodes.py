@@ -11,16 +11,15 @@ import importlib.util
 import json
 import os
 import secrets
-import shutil
-import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
+from redis_process import redis_binary
+from serve_process import ServeProcess
 
 from mien_loadtest.errors import LoadTestError
 from mien_loadtest.runner import Options, check, cpu_list
@@ -28,43 +27,17 @@ from mien_loadtest.runner import Options, check, cpu_list
 MIEN = [sys.executable, "-m", "mien_cli"]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextlib.contextmanager
 def mien_serve(data: Path, *extra: str) -> Iterator[tuple[str, int]]:
-    """A plain ``mien serve`` on a free port; yields (URL, pid)."""
-    port = _free_port()
-    env = dict(
-        os.environ,
-        MIEN_SECRET=secrets.token_urlsafe(32),
-        MIEN_RATE_PER_S="90",
-        MIEN_RATE_BURST="120",
-    )
+    """A plain ``mien serve`` on a free port (serve_process); yields (URL, pid)."""
     data.mkdir()
-    log = open(data / "server.log", "w")  # noqa: SIM115 - closed below
-    cmd = [*MIEN, "serve", "--port", str(port), "--data", str(data), *extra]
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    settings = {"secret": secrets.token_urlsafe(32), "rate_per_s": "90", "rate_burst": "120"}
+    child = ServeProcess.spawn(data, data / "server.log", args=extra, settings=settings)
     try:
-        deadline = time.monotonic() + 90  # imports take long on a busy machine
-        while True:
-            assert proc.poll() is None, (data / "server.log").read_text()[-2000:]
-            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 0.2):
-                break
-            assert time.monotonic() < deadline, "mien serve did not start in 90 s"
-            time.sleep(0.1)
-        yield f"http://127.0.0.1:{port}", proc.pid
+        child.wait_ready(90.0)  # imports take long on a busy machine
+        yield child.url, child.pid
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
+        child.stop(grace=10.0)
 
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="--pin needs two CPUs")
@@ -100,17 +73,10 @@ def test_two_servers_one_room_each_pinned(tmp_path: Path) -> None:
     assert "node 1 " + url_b in proc.stdout and "CPU: server" in proc.stdout
 
 
-def _need_redis() -> None:
-    if shutil.which("redis-server") is None:
-        if os.environ.get("CI") == "true":
-            pytest.fail("redis-server is missing (apt-get install redis-server)")
-        pytest.skip("redis-server is not installed")
-
-
 def test_spawned_nodes_share_one_room_through_redis(tmp_path: Path) -> None:
     """--spawn --nodes 2: two mien serve on one store and a Redis of the run's own; the
     room's members alternate between them and every member sees every avatar."""
-    _need_redis()
+    redis_binary()  # a skip without it (a failure under CI=true)
     out = tmp_path / "r.json"
     args = ["loadtest", "--spawn", "--nodes", "2", "--avatars", "4", "--script", "continuous"]
     args += ["--duration", "3", "--out", str(out), "--quiet"]

@@ -7,19 +7,16 @@ sockets neither stops /healthz from answering another address nor fills the log.
 from __future__ import annotations
 
 import contextlib
-import os
 import resource
 import selectors
 import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
 import pytest
+from serve_process import ServeProcess
 
 from mien_server.commands import uvicorn_config
 from mien_server.http_guard import (
@@ -35,12 +32,6 @@ HEAD_S = 1.5  # the servers' head deadline in these tests
 BODY_S = 2.0  # and body deadline
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _raise_nofile(n: int) -> None:
     """This test process holds a thousand sockets or more: lift its own soft limit."""
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
@@ -50,59 +41,21 @@ def _raise_nofile(n: int) -> None:
     assert resource.getrlimit(resource.RLIMIT_NOFILE)[0] >= min(n, 4000), "cannot open sockets"
 
 
-@dataclass
-class Serve:
-    proc: subprocess.Popen[bytes]
-    port: int
-    log: Path
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def log_bytes(self) -> int:
-        return self.log.stat().st_size
-
-    def log_text(self) -> str:
-        return self.log.read_text(errors="replace")
-
-
 @contextlib.contextmanager
-def mien_serve(tmp: Path, nofile: int | None = None, **env: str) -> Iterator[Serve]:
+def mien_serve(tmp: Path, nofile: int | None = None, **env: str) -> Iterator[ServeProcess]:
     """``mien serve`` in a child process (optionally under ``ulimit -n nofile``)."""
-    port = free_port()
-    log = tmp / f"serve-{port}.log"
 
     def limit() -> None:
         if nofile is not None:
             resource.setrlimit(resource.RLIMIT_NOFILE, (nofile, nofile))
 
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "mien_cli", "serve", "--port", str(port), "--data", str(tmp)],
-        stdout=log.open("wb"),
-        stderr=subprocess.STDOUT,
-        env={**os.environ, "MIEN_SECRET": SECRET, **{f"MIEN_{k}": v for k, v in env.items()}},
-        preexec_fn=limit,
-    )
-    srv = Serve(proc, port, log)
+    settings = {"secret": SECRET, **env}
+    srv = ServeProcess.spawn(tmp, tmp / "serve.log", settings=settings, preexec_fn=limit)
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError(f"mien serve exited: {srv.log_text()[-2000:]}")
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(srv.url + "/healthz", timeout=1).status_code == 200:
-                    break
-            assert time.monotonic() < deadline, srv.log_text()[-2000:]
-            time.sleep(0.1)
+        srv.wait_ready(60.0)
         yield srv
     finally:
-        proc.terminate()
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+        srv.stop()
 
 
 def open_sockets(port: int, n: int, source: str = "127.0.0.1") -> list[socket.socket]:
@@ -160,7 +113,7 @@ def healthz_from(port: int, source: str, timeout: float) -> float:
     return time.monotonic() - start
 
 
-def metric(srv: Serve, name: str) -> float:
+def metric(srv: ServeProcess, name: str) -> float:
     """One sample from the server's /metrics, e.g. 'mien_http_dropped_total{reason="x"}'."""
     text = httpx.get(srv.url + "/metrics", timeout=10).text
     for line in text.splitlines():
@@ -217,7 +170,7 @@ def test_rate_limited_log_says_how_many() -> None:
 
 
 @pytest.fixture(scope="module")
-def guarded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Serve]:
+def guarded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServeProcess]:
     _raise_nofile(8192)
     with mien_serve(
         tmp_path_factory.mktemp("guarded"),
@@ -228,7 +181,7 @@ def guarded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Serve]:
         yield srv
 
 
-def test_a_thousand_unfinished_heads_are_dropped_at_the_deadline(guarded: Serve) -> None:
+def test_a_thousand_unfinished_heads_are_dropped_at_the_deadline(guarded: ServeProcess) -> None:
     opened = time.monotonic()
     socks = open_sockets(guarded.port, 1000)
     try:
@@ -248,12 +201,12 @@ def test_a_thousand_unfinished_heads_are_dropped_at_the_deadline(guarded: Serve)
         close_all(socks)
     assert healthz_from(guarded.port, "127.0.0.1", 5) < 2
     assert metric(guarded, 'mien_http_dropped_total{reason="head_timeout"}') >= 1000
-    text = guarded.log_text()
+    text = guarded.text(None)
     assert "request head took over 1.5 s" in text
     assert text.count("request head took over") <= 3  # rate-limited, with a count
 
 
-def test_fifty_trickling_posts_are_dropped(guarded: Serve) -> None:
+def test_fifty_trickling_posts_are_dropped(guarded: ServeProcess) -> None:
     head = (
         b"POST /api/rooms HTTP/1.1\r\nHost: 127.0.0.1\r\ncontent-type: application/json\r\n"
         b"content-length: 1000\r\n\r\n{"
@@ -279,12 +232,12 @@ def test_fifty_trickling_posts_are_dropped(guarded: Serve) -> None:
     finally:
         close_all(socks)
     assert metric(guarded, 'mien_http_dropped_total{reason="body_timeout"}') >= 50
-    text = guarded.log_text()
+    text = guarded.text(None)
     assert "Traceback" not in text and "Exception in ASGI" not in text
     assert '"POST /api/rooms HTTP/1.1" 408' in text  # the access log says what happened
 
 
-def test_an_upload_that_keeps_moving_is_not_cut(guarded: Serve) -> None:
+def test_an_upload_that_keeps_moving_is_not_cut(guarded: ServeProcess) -> None:
     # 160 kB at ~64 kB/s takes longer than the 2 s body deadline, but each 32 KiB received
     # buys a second: the request reaches the app (which refuses the over-long name, 422)
     body = b'{"name": "' + b"x" * 160_000 + b'"}'
@@ -310,7 +263,7 @@ def test_an_upload_that_keeps_moving_is_not_cut(guarded: Serve) -> None:
 
 
 @pytest.fixture(scope="module")
-def low_ulimit(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Serve]:
+def low_ulimit(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServeProcess]:
     _raise_nofile(8192)
     with mien_serve(
         tmp_path_factory.mktemp("ulimit"), nofile=1024, HEAD_TIMEOUT_S=str(HEAD_S)
@@ -318,7 +271,7 @@ def low_ulimit(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Serve]:
         yield srv
 
 
-def test_ulimit_1024_and_1100_sockets_from_one_address(low_ulimit: Serve) -> None:
+def test_ulimit_1024_and_1100_sockets_from_one_address(low_ulimit: ServeProcess) -> None:
     log_before = low_ulimit.log_bytes()
     socks = open_sockets(low_ulimit.port, 1100, source="127.0.0.3")
     try:
@@ -336,10 +289,10 @@ def test_ulimit_1024_and_1100_sockets_from_one_address(low_ulimit: Serve) -> Non
     finally:
         close_all(socks)
     grown = low_ulimit.log_bytes() - log_before
-    assert grown < 4000, low_ulimit.log_text()[-4000:]
+    assert grown < 4000, low_ulimit.text()
 
 
-def test_ulimit_1024_out_of_descriptors(low_ulimit: Serve) -> None:
+def test_ulimit_1024_out_of_descriptors(low_ulimit: ServeProcess) -> None:
     # 1100 sockets from 20 addresses (55 each, under the cap): past 1024 descriptors the
     # server cannot accept; it backs off, logs a line with a count, and /healthz from
     # another address is answered once the head deadline has freed descriptors
@@ -357,7 +310,7 @@ def test_ulimit_1024_out_of_descriptors(low_ulimit: Serve) -> None:
         close_all(socks)
     assert healthz_from(low_ulimit.port, "127.0.0.2", 5) < 1.5
     assert metric(low_ulimit, "mien_http_accept_failures_total") >= 1
-    text = low_ulimit.log_text()
+    text = low_ulimit.text(None)
     assert "accept() failed for want of descriptors" in text, text[-3000:]
     assert "Too many open files" in text
     assert text.count("accept() failed") <= 3
