@@ -8,12 +8,11 @@ connected. Usage: ``python bench/peers/batching.py [--port 0]``; prints ``PORT n
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import socket
 
 import websockets
-from listen import listen_socket
+from listen import listen_from_args
 from websockets.asyncio.server import ServerConnection, serve
 
 MAX_HZ = 90.0
@@ -60,11 +59,7 @@ async def run(sock: socket.socket) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--port", type=int, default=0)
-    args = ap.parse_args()
-    sock = listen_socket(args.port)
-    print("PORT", sock.getsockname()[1], flush=True)
+    sock = listen_from_args(__doc__)
     asyncio.run(run(sock))
 
 

@@ -8,12 +8,11 @@ mien; ``listen.py``). One room: everyone connected. Usage: ``python bench/peers/
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 
 import uvicorn
 from fastapi import FastAPI, WebSocket, WebSocketDisconnect
-from listen import listen_socket
+from listen import listen_from_args
 
 
 class ConnectionManager:
@@ -52,11 +51,7 @@ def make_app() -> FastAPI:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--port", type=int, default=0)
-    args = ap.parse_args()
-    sock = listen_socket(args.port)
-    print("PORT", sock.getsockname()[1], flush=True)
+    sock = listen_from_args(__doc__)
     config = uvicorn.Config(make_app(), log_level="warning")
     asyncio.run(uvicorn.Server(config).serve(sockets=[sock]))
 

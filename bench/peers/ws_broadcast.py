@@ -5,12 +5,11 @@ permessage-deflate off, TCP_NODELAY on (``listen.py``). One room: everyone conne
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import socket
 
 import websockets
-from listen import listen_socket
+from listen import listen_from_args
 from websockets.asyncio.server import ServerConnection, serve
 
 CLIENTS: set[ServerConnection] = set()
@@ -33,11 +32,7 @@ async def run(sock: socket.socket) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--port", type=int, default=0)
-    args = ap.parse_args()
-    sock = listen_socket(args.port)
-    print("PORT", sock.getsockname()[1], flush=True)
+    sock = listen_from_args(__doc__)
     asyncio.run(run(sock))
 
 
