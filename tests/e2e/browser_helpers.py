@@ -203,10 +203,18 @@ def open_room_page(
     url: str,
     face: dict[str, Any] | None = None,
     viewport: tuple[int, int] = (1280, 800),
+    scale: float | None = None,
+    ready_ms: float = 30_000,
 ) -> Any:
     """A page in a fresh browser context (its own localStorage) at ``url``; ``face`` (an
-    avatar as the REST API created it) is saved there as this browser's chosen face."""
-    context = browser.new_context(viewport={"width": viewport[0], "height": viewport[1]})
+    avatar as the REST API created it) is saved there as this browser's chosen face;
+    ``scale`` is the device pixel ratio (0.5: zoomed out to 50 %); ``ready_ms`` how long
+    the page may take to expose ``window.mienTest``."""
+    size = {"width": viewport[0], "height": viewport[1]}
+    if scale is None:
+        context = browser.new_context(viewport=size)
+    else:
+        context = browser.new_context(viewport=size, device_scale_factor=scale)
     if face is not None:
         saved = {"id": face["id"], "name": face["name"], "owner_token": face["owner_token"]}
         context.add_init_script(
@@ -219,7 +227,7 @@ def open_room_page(
     page.on("pageerror", lambda e: logs.append(f"pageerror: {e}"))
     page.mien_logs = logs
     page.goto(url)
-    page.wait_for_function("window.mienTest !== undefined", timeout=30_000)
+    page.wait_for_function("window.mienTest !== undefined", timeout=ready_ms)
     return page
 
 

@@ -84,19 +84,6 @@ def room(server: Any, browser: Any, tmp_path_factory: pytest.TempPathFactory) ->
             bot.close()
 
 
-def _zoomed_out_page(browser: Any, url: str) -> Any:
-    """A watcher's page at 50 % zoom (device pixel ratio 0.5) in a 900×600 window."""
-    context = browser.new_context(viewport={"width": 900, "height": 600}, device_scale_factor=0.5)
-    page = context.new_page()
-    logs: list[str] = []
-    page.on("console", lambda m: logs.append(f"{m.type}: {m.text}"))
-    page.on("pageerror", lambda e: logs.append(f"pageerror: {e}"))
-    page.mien_logs = logs
-    page.goto(url)
-    page.wait_for_function("window.mienTest !== undefined", timeout=60_000)
-    return page
-
-
 def _settle(page: Any) -> None:
     """Until the page has drawn no tile for 10 frames in a row (the faces arrived at
     their targets and stay as drawn)."""
@@ -168,7 +155,8 @@ def test_grid_tiles_match_python_and_rest_when_settled(room: Any, tmp_path: Path
     big_size = page.evaluate("mienTest.tileSize()")
     factor_big = page.evaluate("mienTest.view().stage.renderer.factor")
     # zoomed out to 50 %: small tiles (in device pixels), textures shrunk
-    small_page = _zoomed_out_page(browser, room_link(server.url, made))
+    link = room_link(server.url, made)
+    small_page = open_room_page(browser, link, viewport=(900, 600), scale=0.5, ready_ms=60_000)
     pages.append(small_page)
     wait_members(small_page, 2, timeout_s=90)
     small = _compare(small_page, server, faces, tmp_path)
