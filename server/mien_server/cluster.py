@@ -38,7 +38,7 @@ import socket
 import struct
 import time
 from collections import deque
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -71,6 +71,7 @@ STALL_S = 0.25  # a presence check that took longer saw a stalled Redis: not jud
 TAKEN_OVER = "avatar taken over by a newer connection"
 
 DOWN, UP = 1, 2
+EVENTS = "mien:events"  # every node's: what all nodes must act on (an avatar deleted)
 _DOWN = struct.Struct(">BQIBHI")  # kind, token, n, client epoch, seq, owner gap (us)
 _UP = struct.Struct(">BQI")  # kind, owner token addressed, age of the oldest change (us)
 _BLOB = struct.Struct(">BI")  # kind (0 binary, 1 text), length
@@ -254,6 +255,8 @@ class Node:
         self.published = 0
         self.published_bytes = 0
         self.reconnects = 0
+        # (Realtime) a cluster-wide event from another node, e.g. {"end_avatar": id, ...}
+        self.on_event: Callable[[dict[str, Any]], None] | None = None
 
     async def start(self) -> None:
         self.tasks = [
@@ -308,7 +311,7 @@ class Node:
         while True:
             ps = self.redis.pubsub(ignore_subscribe_messages=True)
             try:
-                await ps.subscribe(f"mien:node:{self.name}", *self.channels)
+                await ps.subscribe(f"mien:node:{self.name}", EVENTS, *self.channels)
                 self.ps = ps
                 self.connected.set()
                 if self.generation:
@@ -321,6 +324,9 @@ class Node:
                 while True:
                     msg = await ps.get_message(timeout=1.0)
                     if msg is None or msg.get("type") != "message":
+                        continue
+                    if msg["channel"] == EVENTS.encode():
+                        self._event(msg["data"])
                         continue
                     target = self.channels.get(msg["channel"])
                     if target is None:
@@ -344,6 +350,29 @@ class Node:
                     await ps.aclose()
             await asyncio.sleep(backoff * (0.5 + random.random()))
             backoff = min(1.0, backoff * 2)
+
+    def _event(self, data: bytes) -> None:
+        try:
+            event = json.loads(data)
+        except ValueError:
+            log.warning("cluster: unreadable event (%d bytes)", len(data))
+            return
+        if not isinstance(event, dict) or event.get("node") == self.name:
+            return  # ours: acted on already
+        if self.on_event is not None:
+            try:
+                self.on_event(event)
+            except Exception:  # a bug: log it, keep reading
+                log.exception("cluster: event %r failed", event)
+
+    async def broadcast(self, event: dict[str, Any]) -> None:
+        """Tell every other node (``on_event`` there). At most once, as all pub/sub: a
+        node cut off from Redis at that moment misses it (docs/ARCHITECTURE.md)."""
+        data = json.dumps({**event, "node": self.name}).encode()
+        try:
+            await self.publish(EVENTS, data)
+        except (RedisError, OSError) as exc:
+            log.warning("cluster: event not sent (%s): %s", exc, event)
 
     async def publish(self, channel: str, data: bytes) -> int:
         n = int(await self.redis.publish(channel, data))

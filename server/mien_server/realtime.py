@@ -541,6 +541,7 @@ class Realtime:
             from .cluster import Node  # redis is imported only by a clustered node
 
             self.cluster = Node(self.settings, self.settings.redis_url, self.settings.node_name)
+            self.cluster.on_event = self.on_cluster_event
             await self.cluster.start()
         self._watchdog = asyncio.create_task(self._watch(), name="mien-send-watchdog")
         self._revocation_poll = asyncio.create_task(
@@ -754,6 +755,23 @@ class Realtime:
                 rr.changed()
                 told += 1
         return told
+
+    def end_avatar_everywhere(self, avatar_id: str, code: CloseCode, reason: str) -> int:
+        """``end_avatar`` here, and on every other node of the cluster (its driver may be
+        on any of them). -> connections closed here."""
+        if self.cluster is not None:
+            event = {"end_avatar": avatar_id, "code": int(code), "reason": reason}
+            task = asyncio.get_running_loop().create_task(self.cluster.broadcast(event))
+            self._ending.add(task)
+            task.add_done_callback(self._ending.discard)
+        return self.end_avatar(avatar_id, code, reason)
+
+    def on_cluster_event(self, event: dict[str, Any]) -> None:
+        """Another node's cluster-wide event (cluster.Node.broadcast)."""
+        avatar_id = event.get("end_avatar")
+        if isinstance(avatar_id, str):
+            code = CloseCode(int(event.get("code", CloseCode.AVATAR_DELETED)))
+            self.end_avatar(avatar_id, code, str(event.get("reason", "")))
 
     def end_avatar(self, avatar_id: str, code: CloseCode, reason: str) -> int:
         """An avatar is gone (deleted): close every connection on this node that drives

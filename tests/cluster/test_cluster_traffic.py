@@ -4,6 +4,8 @@ the test's own, a room of up to 48 members.
 - A burst of joins on the followers sends each Roster through Redis once per message (its
   base, and each joiner's driven slots beside it), not once per joiner: the bytes into
   Redis stay a few Rosters, where one Roster per joiner was O(N^2) for a room filling up.
+- An avatar deleted through any node ends its session on the node that holds it (close
+  4404), and every other member sees it leave.
 - A member on a follower that stops reading is skipped and resynced on its own, as on one
   node: the other members of that node keep every frame and get no Snapshot (a follower
   used to re-register all its members each second while any one of them lagged)."""
@@ -38,18 +40,47 @@ from mien_protocol.codec import PROTOCOL_VERSION, encode_control
 from mien_protocol.messages import Hello
 
 ROOM_SIZE = 48
-LIMITS = {"max_connections_per_client": "1000"}  # every member comes from 127.0.0.1
+# every member comes from 127.0.0.1; the operator's key deletes avatars
+LIMITS = {"max_connections_per_client": "1000"}
 
 
 @pytest.fixture(scope="module")
-def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Room]]:
+def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Room], str, str]:
+    """The store: two rooms of ROOM_SIZE avatars, and one more avatar (-> its id and owner
+    token) for the delete test."""
     data = tmp_path_factory.mktemp("cluster-traffic")
-    return data, asyncio.run(seed_store(data, SECRET, 2, ROOM_SIZE, ROOM_SIZE, 255))
+    return (data, *asyncio.run(_seed(data)))
+
+
+async def _seed(data: Path) -> tuple[list[Room], str, str]:
+    from mien_client.bot import synthetic_photo
+    from mien_face.fit import fit_photo
+    from mien_server.routers import images
+    from mien_server.settings import Settings
+    from mien_server.store import Store
+
+    seeded = await seed_store(data, SECRET, 2, ROOM_SIZE, ROOM_SIZE, 255)
+    png, pupils, closed = synthetic_photo(1)
+    bundle = await asyncio.to_thread(fit_photo, png, pupils, eyes_closed=closed, name="victim")
+    fitted = await asyncio.to_thread(images.fitted, bundle)
+    store = Store(Settings(data_dir=data, secret=SECRET).db_url())
+    await store.open()
+    try:
+        rec, owner_token = await store.create_avatar(
+            "victim",
+            fitted.files,
+            uvset=fitted.uvset,
+            meta=fitted.meta,
+            texture_size=fitted.texture_size,
+        )
+    finally:
+        await store.close()
+    return seeded, rec.id, owner_token
 
 
 @pytest.fixture
 def cluster(
-    rooms: tuple[Path, list[Room]], tmp_path: Path
+    rooms: tuple[Path, list[Room], str, str], tmp_path: Path
 ) -> Iterator[tuple[RedisServer, list[NodeProcess]]]:
     redis = RedisServer(free_port(), tmp_path).start()
     try:
@@ -103,7 +134,7 @@ def roster_bytes(url: str, token: str) -> int:
 
 
 async def test_a_join_burst_sends_each_roster_once(
-    rooms: tuple[Path, list[Room]], cluster: tuple[RedisServer, list[NodeProcess]]
+    rooms: tuple[Path, list[Room], str, str], cluster: tuple[RedisServer, list[NodeProcess]]
 ) -> None:
     redis, nodes = cluster
     room = rooms[1][0]
@@ -136,7 +167,7 @@ async def test_a_join_burst_sends_each_roster_once(
 
 
 async def test_a_stalled_reader_on_a_follower_costs_its_neighbours_nothing(
-    rooms: tuple[Path, list[Room]], cluster: tuple[RedisServer, list[NodeProcess]]
+    rooms: tuple[Path, list[Room], str, str], cluster: tuple[RedisServer, list[NodeProcess]]
 ) -> None:
     redis, nodes = cluster
     room = rooms[1][1]
@@ -172,5 +203,41 @@ async def test_a_stalled_reader_on_a_follower_costs_its_neighbours_nothing(
             assert m.rate(t0, t1) >= 25
         assert neighbours, "no member on the follower"
         assert all(m.stale == 0 and m.gaps == 0 for m in members)
+    finally:
+        await stop_all(members)
+
+
+async def test_deleting_an_avatar_ends_its_session_on_another_node(
+    rooms: tuple[Path, list[Room], str, str], cluster: tuple[RedisServer, list[NodeProcess]]
+) -> None:
+    import httpx
+
+    from mien_server import auth
+
+    _, nodes = cluster
+    room = rooms[1][1]  # avatars 40-41 (the stalled-reader test uses 0-6), and the victim
+    victim_id, owner_token = rooms[2], rooms[3]
+    seats = [(room.avatars[40], room.tokens[40]), (room.avatars[41], room.tokens[41])]
+    seats.append((victim_id, auth.sign(SECRET, "join", room.id, [victim_id], ttl_s=600.0)))
+    members: list[Member] = []
+    for i, (node, (avatar, token)) in enumerate(zip(nodes, seats, strict=True)):  # one per node
+        members.append(await Member(f"m{i}@{node.name}", node.url, token, avatar).start())
+    try:
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
+        victim, rest = members[2], members[:2]  # the victim on node c, deleted through node b
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[1].port}") as client:
+            r = await client.delete(
+                f"/api/avatars/{victim_id}", headers={"Authorization": f"Bearer {owner_token}"}
+            )
+        assert r.status_code == 204, r.text
+        t0 = time.monotonic()
+        took = await wait_until(
+            lambda: victim.closed is not None and all(not m.holds(victim_id) for m in rest),
+            3.0,
+            why=lambda: report(members, t0),
+        )
+        print(f"deleted through b: the session on c ended, and left the room, in {took:.2f} s")
+        assert victim.closed == 4404
     finally:
         await stop_all(members)

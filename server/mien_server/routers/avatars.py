@@ -239,7 +239,7 @@ async def delete_avatar(avatar_id: OwnedAvatar, store: StoreDep, request: Reques
     if not await store.delete_avatar(avatar_id):
         raise NotFound(f"no avatar {avatar_id!r}")
     # its live sessions end (close 4404) and their rooms announce the leave
-    request.app.state.realtime.end_avatar(
+    request.app.state.realtime.end_avatar_everywhere(
         avatar_id, CloseCode.AVATAR_DELETED, f"avatar {avatar_id} was deleted"
     )
     return Response(status_code=204)
