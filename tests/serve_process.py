@@ -100,14 +100,16 @@ class ServeProcess:
         ready_path: str = "/healthz",
         stop_signal: int = signal.SIGTERM,
         preexec_fn: Callable[[], Any] | None = None,
+        append: bool = False,
     ) -> Self:
         """Start it (not waited for: ``wait_ready``). Its environment is ``env`` (default:
         this process's) and then ``settings`` as MIEN_* variables (``settings_env``); its
-        output replaces ``log``; ``args`` follow ``--data DIR`` on its command line."""
+        output replaces ``log`` (``append``: goes on after what is there, for a restart);
+        ``args`` follow ``--data DIR`` on its command line."""
         port = port or free_port()
         child_env = dict(os.environ if env is None else env)
         child_env.update(settings_env(settings or {}))
-        with log.open("wb") as out:  # the child holds its own copy
+        with log.open("ab" if append else "wb") as out:  # the child holds its own copy
             proc = subprocess.Popen(
                 [*SERVE, "--port", str(port), "--data", str(data_dir), *args],
                 stdout=out,

@@ -10,10 +10,7 @@ import base64
 import json
 import os
 import shutil
-import socket
-import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -22,6 +19,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
+from serve_process import ServeProcess, free_port
 
 # Debian's package `chromium`; MIEN_CHROMIUM names another binary
 CHROMIUM = os.environ.get("MIEN_CHROMIUM") or "/usr/bin/chromium"
@@ -49,9 +47,6 @@ BUNDLE_FILES = (
     "mouth_open.png",
 )
 
-# Exactly what a user runs: `mien serve`, settings from MIEN_* variables.
-_SERVE = ["-m", "mien_cli", "serve", "--host", "127.0.0.1"]
-
 
 def in_ci() -> bool:
     return os.environ.get("CI", "").lower() == "true"
@@ -67,58 +62,41 @@ def need(condition: bool, reason: str) -> None:
     pytest.skip(reason)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 class ServerProcess:
-    """``mien_server.app.create_app`` under uvicorn in a child process."""
+    """``mien serve --host 127.0.0.1`` in a child process (serve_process.ServeProcess) with
+    this suite's secret and ``tick_hz``: ``stop()`` and ``start()`` again run it on the
+    same port and data folder, its log (data_dir/server.log) kept across restarts."""
 
     def __init__(self, data_dir: Path, port: int | None = None, tick_hz: float = 30.0) -> None:
         self.data_dir = data_dir
         self.port = port or free_port()
         self.tick_hz = tick_hz
-        self.proc: subprocess.Popen[bytes] | None = None
         self.log = data_dir / "server.log"
+        self.child: ServeProcess | None = None
 
     @property
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
     def start(self, timeout_s: float = 30.0) -> None:
+        """Start it and wait for /healthz (RuntimeError, with the log's tail, if it exits
+        or does not answer within ``timeout_s``); ``stop()`` it even then."""
         self.data_dir.mkdir(parents=True, exist_ok=True)
-        out = open(self.log, "ab")  # noqa: SIM115 - handed to the child
-        env = {**os.environ, "MIEN_SECRET": SECRET, "MIEN_TICK_HZ": str(self.tick_hz)}
-        self.proc = subprocess.Popen(
-            [sys.executable, *_SERVE, "--port", str(self.port), "--data", str(self.data_dir)],
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            env=env,
+        self.child = ServeProcess.spawn(
+            self.data_dir,
+            self.log,
+            name="mien serve (browser tests)",
+            port=self.port,
+            args=["--host", "127.0.0.1"],
+            settings={"secret": SECRET, "tick_hz": str(self.tick_hz)},
+            append=True,
         )
-        out.close()
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited: {self.log.read_text()[-2000:]}")
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        raise TimeoutError(f"server did not answer within {timeout_s}s")
+        self.child.wait_ready(timeout_s)
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self.proc = None
+        if self.child is not None:
+            self.child.stop(grace=10.0)
+        self.child = None
 
 
 @contextmanager
