@@ -771,6 +771,11 @@ class ClusterRoom:
             if late and not local.live and local.mid not in self.joining:
                 self._ask(local)
 
+    def reassets(self, avatar_id: str, assets: tuple[tuple[str, str], ...]) -> None:
+        """Our member's avatar has new files: a re-registration names the new URLs."""
+        for local in self.locals.values():
+            local.avatars = [(a, assets if a == avatar_id else x) for a, x in local.avatars]
+
     def displace(self, key: Hashable) -> None:
         """(owner) a member on another node lost its avatar to a newer connection."""
         if isinstance(key, RemoteKey):

@@ -746,24 +746,38 @@ class Realtime:
         rr.changed()
         return session
 
+    def assets_changed_everywhere(self, avatar_id: str, assets: dict[str, str]) -> int:
+        """``assets_changed`` here and on every other node of the cluster (the room's
+        owner node, which announces it, may be another). -> rooms told here."""
+        self._broadcast({"assets_of": avatar_id, "assets": assets})
+        return self.assets_changed(avatar_id, assets)
+
     def assets_changed(self, avatar_id: str, assets: dict[str, str]) -> int:
-        """An avatar's files changed (a saved UV set): every room on this node holding it
-        announces its new asset URLs (Room.reassets). -> rooms told."""
+        """An avatar's files changed (a saved UV set, a replaced image): every room on
+        this node holding it announces its new asset URLs (Room.reassets). -> rooms
+        told."""
         told = 0
+        pairs = tuple(sorted(assets.items()))
         for rr in list(self.rooms.values()):
-            if rr.room.reassets(avatar_id, tuple(sorted(assets.items()))):
+            if rr.link is not None:  # what re-registers its member under a new owner
+                rr.link.reassets(avatar_id, pairs)
+            if rr.room.reassets(avatar_id, pairs):
                 rr.changed()
                 told += 1
         return told
 
+    def _broadcast(self, event: dict[str, Any]) -> None:
+        """(cluster) tell every other node: ``on_cluster_event`` there."""
+        if self.cluster is None:
+            return
+        task = asyncio.get_running_loop().create_task(self.cluster.broadcast(event))
+        self._ending.add(task)
+        task.add_done_callback(self._ending.discard)
+
     def end_avatar_everywhere(self, avatar_id: str, code: CloseCode, reason: str) -> int:
         """``end_avatar`` here, and on every other node of the cluster (its driver may be
         on any of them). -> connections closed here."""
-        if self.cluster is not None:
-            event = {"end_avatar": avatar_id, "code": int(code), "reason": reason}
-            task = asyncio.get_running_loop().create_task(self.cluster.broadcast(event))
-            self._ending.add(task)
-            task.add_done_callback(self._ending.discard)
+        self._broadcast({"end_avatar": avatar_id, "code": int(code), "reason": reason})
         return self.end_avatar(avatar_id, code, reason)
 
     def on_cluster_event(self, event: dict[str, Any]) -> None:
@@ -772,6 +786,9 @@ class Realtime:
         if isinstance(avatar_id, str):
             code = CloseCode(int(event.get("code", CloseCode.AVATAR_DELETED)))
             self.end_avatar(avatar_id, code, str(event.get("reason", "")))
+        avatar_id, assets = event.get("assets_of"), event.get("assets")
+        if isinstance(avatar_id, str) and isinstance(assets, dict):
+            self.assets_changed(avatar_id, {str(k): str(v) for k, v in assets.items()})
 
     def end_avatar(self, avatar_id: str, code: CloseCode, reason: str) -> int:
         """An avatar is gone (deleted): close every connection on this node that drives

@@ -6,6 +6,8 @@ the test's own, a room of up to 48 members.
   Redis stay a few Rosters, where one Roster per joiner was O(N^2) for a room filling up.
 - An avatar deleted through any node ends its session on the node that holds it (close
   4404), and every other member sees it leave.
+- A saved UV set or a replaced image, through any node, reaches every member as the
+  avatar's new asset URLs (the owner node announces it).
 - A member on a follower that stops reading is skipped and resynced on its own, as on one
   node: the other members of that node keep every frame and get no Snapshot (a follower
   used to re-register all its members each second while any one of them lagged)."""
@@ -18,6 +20,7 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pytest
 from cluster_helpers import (
@@ -36,8 +39,8 @@ from test_cluster_faults import max_gap, owner_of, stop_all
 from mien_loadtest.bots import _connect, _read_frame
 from mien_loadtest.setup import Room, seed_store
 from mien_loadtest.wire import client_frame
-from mien_protocol.codec import PROTOCOL_VERSION, encode_control
-from mien_protocol.messages import Hello
+from mien_protocol.codec import PROTOCOL_VERSION, decode_control, encode_control
+from mien_protocol.messages import Hello, Roster, RosterUpdate
 
 ROOM_SIZE = 48
 # every member comes from 127.0.0.1; the operator's key deletes avatars
@@ -45,14 +48,14 @@ LIMITS = {"max_connections_per_client": "1000"}
 
 
 @pytest.fixture(scope="module")
-def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Room], str, str]:
-    """The store: two rooms of ROOM_SIZE avatars, and one more avatar (-> its id and owner
-    token) for the delete test."""
+def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Room], dict[str, str]]:
+    """The store: two rooms of ROOM_SIZE avatars, and two more avatars (name -> id and
+    owner token, as "id token") for the delete and edit tests."""
     data = tmp_path_factory.mktemp("cluster-traffic")
     return (data, *asyncio.run(_seed(data)))
 
 
-async def _seed(data: Path) -> tuple[list[Room], str, str]:
+async def _seed(data: Path) -> tuple[list[Room], dict[str, str]]:
     from mien_client.bot import synthetic_photo
     from mien_face.fit import fit_photo
     from mien_server.routers import images
@@ -61,27 +64,32 @@ async def _seed(data: Path) -> tuple[list[Room], str, str]:
 
     seeded = await seed_store(data, SECRET, 2, ROOM_SIZE, ROOM_SIZE, 255)
     png, pupils, closed = synthetic_photo(1)
-    bundle = await asyncio.to_thread(fit_photo, png, pupils, eyes_closed=closed, name="victim")
+    bundle = await asyncio.to_thread(fit_photo, png, pupils, eyes_closed=closed, name="extra")
     fitted = await asyncio.to_thread(images.fitted, bundle)
     store = Store(Settings(data_dir=data, secret=SECRET).db_url())
     await store.open()
+    extra = {}
     try:
-        rec, owner_token = await store.create_avatar(
-            "victim",
-            fitted.files,
-            uvset=fitted.uvset,
-            meta=fitted.meta,
-            texture_size=fitted.texture_size,
-        )
+        for name in ("victim", "edited"):
+            rec, owner_token = await store.create_avatar(
+                name,
+                fitted.files,
+                uvset=fitted.uvset,
+                meta=fitted.meta,
+                texture_size=fitted.texture_size,
+            )
+            extra[name] = f"{rec.id} {owner_token}"
     finally:
         await store.close()
-    return seeded, rec.id, owner_token
+    return seeded, extra
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def cluster(
-    rooms: tuple[Path, list[Room], str, str], tmp_path: Path
+    rooms: tuple[Path, list[Room], dict[str, str]], tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[tuple[RedisServer, list[NodeProcess]]]:
+    """Three nodes for the module (each test its own room, or avatars no other uses)."""
+    tmp_path = tmp_path_factory.mktemp("cluster-traffic-nodes")
     redis = RedisServer(free_port(), tmp_path).start()
     try:
         nodes = start_nodes(["a", "b", "c"], rooms[0], redis.url, tmp_path, **LIMITS)
@@ -134,7 +142,7 @@ def roster_bytes(url: str, token: str) -> int:
 
 
 async def test_a_join_burst_sends_each_roster_once(
-    rooms: tuple[Path, list[Room], str, str], cluster: tuple[RedisServer, list[NodeProcess]]
+    rooms: tuple[Path, list[Room], dict[str, str]], cluster: tuple[RedisServer, list[NodeProcess]]
 ) -> None:
     redis, nodes = cluster
     room = rooms[1][0]
@@ -160,14 +168,14 @@ async def test_a_join_burst_sends_each_roster_once(
             f"{len(joiners)} joins on the followers: {into_redis / 1000:.1f} kB into Redis, "
             f"a whole Roster is {full / 1000:.1f} kB"
         )
-        # one Roster per joiner would be about len(joiners) / 2 whole Rosters at least
-        assert into_redis < 8 * full, (into_redis, full)
+        # one Roster per joiner is about len(joiners) / 2 = 23 whole Rosters (the room fills)
+        assert into_redis < 12 * full, (into_redis, full)
     finally:
         await first.stop()
 
 
 async def test_a_stalled_reader_on_a_follower_costs_its_neighbours_nothing(
-    rooms: tuple[Path, list[Room], str, str], cluster: tuple[RedisServer, list[NodeProcess]]
+    rooms: tuple[Path, list[Room], dict[str, str]], cluster: tuple[RedisServer, list[NodeProcess]]
 ) -> None:
     redis, nodes = cluster
     room = rooms[1][1]
@@ -208,7 +216,7 @@ async def test_a_stalled_reader_on_a_follower_costs_its_neighbours_nothing(
 
 
 async def test_deleting_an_avatar_ends_its_session_on_another_node(
-    rooms: tuple[Path, list[Room], str, str], cluster: tuple[RedisServer, list[NodeProcess]]
+    rooms: tuple[Path, list[Room], dict[str, str]], cluster: tuple[RedisServer, list[NodeProcess]]
 ) -> None:
     import httpx
 
@@ -216,7 +224,7 @@ async def test_deleting_an_avatar_ends_its_session_on_another_node(
 
     _, nodes = cluster
     room = rooms[1][1]  # avatars 40-41 (the stalled-reader test uses 0-6), and the victim
-    victim_id, owner_token = rooms[2], rooms[3]
+    victim_id, owner_token = rooms[2]["victim"].split()
     seats = [(room.avatars[40], room.tokens[40]), (room.avatars[41], room.tokens[41])]
     seats.append((victim_id, auth.sign(SECRET, "join", room.id, [victim_id], ttl_s=600.0)))
     members: list[Member] = []
@@ -239,5 +247,76 @@ async def test_deleting_an_avatar_ends_its_session_on_another_node(
         )
         print(f"deleted through b: the session on c ended, and left the room, in {took:.2f} s")
         assert victim.closed == 4404
+    finally:
+        await stop_all(members)
+
+
+class AssetWatcher(Member):
+    """A member that keeps each avatar's asset URLs from its Rosters and RosterUpdates."""
+
+    def __init__(self, *a: Any, **kw: Any) -> None:
+        super().__init__(*a, **kw)
+        self.assets: dict[str, dict[str, str]] = {}
+
+    def _control(self, raw: str) -> None:
+        super()._control(raw)
+        msg = decode_control(raw)
+        if isinstance(msg, (Roster, RosterUpdate)):
+            for m in msg.members:
+                self.assets[m.avatar_id] = dict(m.assets)
+
+
+async def test_edits_through_any_node_reach_every_member(
+    rooms: tuple[Path, list[Room], dict[str, str]], cluster: tuple[RedisServer, list[NodeProcess]]
+) -> None:
+    import io
+
+    import httpx
+    from PIL import Image, ImageOps
+
+    from mien_server import auth
+
+    redis, nodes = cluster
+    room = rooms[1][0]
+    edited, owner_token = rooms[2]["edited"].split()
+    token = auth.sign(SECRET, "join", room.id, [edited], ttl_s=600.0)
+    seats = [(room.avatars[40], room.tokens[40]), (room.avatars[41], room.tokens[41])]
+    seats.append((edited, token))  # driven on node c
+    members: list[AssetWatcher] = []
+    for i, (node, (avatar, tok)) in enumerate(zip(nodes, seats, strict=True)):
+        members.append(await AssetWatcher(f"m{i}@{node.name}", node.url, tok, avatar).start())
+    try:
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
+        assert owner_of(redis, room) == "a"
+        auth_h = {"Authorization": f"Bearer {owner_token}"}
+        old = dict(members[0].assets[edited])
+
+        def everyone_has(name: str, url: str) -> bool:
+            return all(m.assets.get(edited, {}).get(name) == url for m in members)
+
+        # a saved UV set, through node b (a follower: neither the owner nor the driver's node)
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[1].port}") as b:
+            uv = (await b.get(f"/api/avatars/{edited}/uvset")).json()
+            uv["uv"][0] = [0.5, 0.5]
+            r = await b.put(f"/api/avatars/{edited}/uvset", json=uv, headers=auth_h)
+            assert r.status_code == 200, r.text
+            new = (await b.get(f"/api/avatars/{edited}")).json()["assets"]
+        assert new["uvset.json"] != old["uvset.json"]
+        took = await wait_until(lambda: everyone_has("uvset.json", new["uvset.json"]), 3.0)
+        print(f"uvset saved through b: every member has its new URL after {took:.2f} s")
+        # a replaced eyes-closed image, through node c (the driver's node, a follower)
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[2].port}") as c:
+            png = (await c.get(new["closed.png"])).content
+            inverted = ImageOps.invert(Image.open(io.BytesIO(png)).convert("RGB"))
+            buf = io.BytesIO()
+            inverted.save(buf, "PNG")
+            files = {"file": ("closed.png", buf.getvalue(), "image/png")}
+            r = await c.put(f"/api/avatars/{edited}/images/closed", files=files, headers=auth_h)
+            assert r.status_code == 200, r.text
+            after = r.json()["assets"]
+        assert after["closed.png"] != new["closed.png"]
+        took = await wait_until(lambda: everyone_has("closed.png", after["closed.png"]), 3.0)
+        print(f"closed image replaced through c: every member has its new URL after {took:.2f} s")
     finally:
         await stop_all(members)

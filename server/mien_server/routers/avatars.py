@@ -287,7 +287,7 @@ async def put_uvset(
     if rec is None:
         raise NotFound(f"no avatar {avatar_id!r}")
     # members already in a room with this avatar load its new uvset.json (a new URL)
-    request.app.state.realtime.assets_changed(avatar_id, rec.assets())
+    request.app.state.realtime.assets_changed_everywhere(avatar_id, rec.assets())
     return rec.uvset
 
 
@@ -301,6 +301,7 @@ async def put_image(
     avatar_id: OwnedAvatar,
     image: ImageName,
     services: ServicesDep,
+    request: Request,
     file: Annotated[UploadFile, File(description="PNG or JPEG at the texture's size")],
 ) -> Avatar:
     store = services.store
@@ -324,4 +325,6 @@ async def put_image(
     new = await store.replace_files(avatar_id, changed)
     if new is None:
         raise NotFound(f"no avatar {avatar_id!r}")
+    # members already in a room with this avatar load its new image (a new URL)
+    request.app.state.realtime.assets_changed_everywhere(avatar_id, new.assets())
     return avatar_out(new)
