@@ -163,6 +163,28 @@ _ERROR_DESCRIPTIONS = {
 }
 
 
-def error_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
-    """OpenAPI ``responses=`` for the error statuses a route may answer."""
-    return {s: {"model": ErrorResponse, "description": _ERROR_DESCRIPTIONS[s]} for s in statuses}
+# What the credential statuses mean on the routes an avatar's owner token opens (the
+# credential is checked before the avatar is looked up; deps.check_owner).
+OWNER_ROUTE = {
+    401: "No owner token (code owner_token_required), or a bearer token without an owner "
+    "token's form (bad_owner_token); checked before the avatar is looked up, so 401 "
+    "whatever the id",
+    403: "Not this avatar's owner token (not_owner), whether or not the avatar exists",
+    404: "No such avatar, told to the holder of its own owner token (one this server bound "
+    "to the id), e.g. deleting it twice; any other token gets 403",
+}
+# ... and on those the room key opens.
+ROOM_KEY_ROUTE = {
+    401: "No X-Room-Key (room_key_required); checked before the room is looked up",
+    403: "Not this room's key (bad_room_key)",
+    404: "No such room (with a room key given)",
+}
+
+
+def error_responses(
+    *statuses: int, described: dict[int, str] | None = None
+) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses=`` for the error statuses a route may answer; ``described``
+    says what some of them mean on this route."""
+    text = {**_ERROR_DESCRIPTIONS, **(described or {})}
+    return {s: {"model": ErrorResponse, "description": text[s]} for s in statuses}

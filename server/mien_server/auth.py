@@ -3,12 +3,17 @@ server's secret, or RS*/PS*/ES*/EdDSA signed by an application's backend whose p
 the server is given (``MIEN_JWT_PUBLIC_KEY``). A join token names a room and the avatars
 its holder may drive; an invite names only a room. The claims are in protocol/SPEC.md
 ("Join tokens"). Owner tokens and room keys are random secrets kept hashed in the store
-(``new_secret``/``digest``)."""
+(``new_secret``/``digest``); an owner token the REST API mints is also bound to its
+avatar's id by an HMAC with the server's secret (``owner_token``), so the server can tell
+its avatar's own token from any other without the avatar's row (after a delete: 404 for
+the owner, 403 for anyone else; protocol/SPEC.md "Owner tokens")."""
 
 from __future__ import annotations
 
+import base64
 import functools
 import hashlib
+import hmac
 import math
 import re
 import secrets
@@ -292,3 +297,44 @@ def new_secret() -> str:
 
 def digest(secret: str) -> str:
     return hashlib.sha256(secret.encode()).hexdigest()
+
+
+# Owner tokens. ``new_secret`` makes 32 characters of base64url: what the store minted
+# before tokens were bound (the demo's avatars and stores' own callers still do). The REST
+# API mints ``o1.<32 random>.<22: HMAC-SHA256(secret, domain | avatar id | random), 128
+# bits>``. Either form is checked against the stored digest; the MAC only matters when
+# there is no row to check against.
+OWNER_PREFIX = "o1."
+_OWNER_DOMAIN = b"mien owner token v1\0"
+_OWNER_MAC_CHARS = 22
+_B64URL = "[A-Za-z0-9_-]"
+OWNER_TOKEN = re.compile(
+    rf"{_B64URL}{{32}}|{re.escape(OWNER_PREFIX)}{_B64URL}{{32}}\.{_B64URL}{{{_OWNER_MAC_CHARS}}}"
+)
+
+
+def _owner_mac(secret: str, avatar_id: str, nonce: str) -> str:
+    mac = hmac.new(
+        secret.encode(), _OWNER_DOMAIN + avatar_id.encode() + b"\0" + nonce.encode(), "sha256"
+    ).digest()
+    return base64.urlsafe_b64encode(mac).decode()[:_OWNER_MAC_CHARS]
+
+
+def owner_token(secret: str, avatar_id: str) -> str:
+    """A new owner token for ``avatar_id``, bound to it with ``secret``."""
+    nonce = new_secret()
+    return f"{OWNER_PREFIX}{nonce}.{_owner_mac(secret, avatar_id, nonce)}"
+
+
+def owner_token_well_formed(token: str) -> bool:
+    """Whether ``token`` has an owner token's form (either; see OWNER_TOKEN)."""
+    return OWNER_TOKEN.fullmatch(token) is not None
+
+
+def owner_token_bound(secret: str, avatar_id: str, token: str) -> bool:
+    """Whether ``token`` is an owner token this server (``secret``) minted for
+    ``avatar_id``; False for the unbound form and for any other id or secret."""
+    if not token.startswith(OWNER_PREFIX) or not owner_token_well_formed(token):
+        return False
+    nonce, mac = token[len(OWNER_PREFIX) :].split(".")
+    return hmac.compare_digest(mac, _owner_mac(secret, avatar_id, nonce))

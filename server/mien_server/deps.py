@@ -1,7 +1,9 @@
 """FastAPI dependencies as typed aliases: the app's services (settings, store, secret),
 the credentials a request may carry (owner token as a Bearer token, ``X-API-Key``,
 ``X-Room-Key``), and the checks built on them. Routes declare what they need through
-these; none of them queries the database itself."""
+these; none of them queries the database itself. Owner-only routes check the credential
+before the resource: a missing or malformed one is 401 whatever the id, a wrong one 403
+whether or not the avatar exists (``check_owner``)."""
 
 from __future__ import annotations
 
@@ -68,15 +70,27 @@ _room_key = APIKeyHeader(
 )
 
 
-def _owner_token(
-    creds: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)],
-) -> str:
+def bearer_owner_token(creds: HTTPAuthorizationCredentials | None) -> str:
+    """The Bearer token of an owner-only route, checked for form before anything is
+    looked up: none, or one without an owner token's form, is 401 whatever the id."""
     if creds is None or not creds.credentials:
         raise Unauthorized(
             "this needs the avatar's owner token: 'Authorization: Bearer <owner_token>'",
             code="owner_token_required",
         )
+    if not auth.owner_token_well_formed(creds.credentials):
+        raise Unauthorized(
+            "that bearer token is not an owner token (the owner_token an avatar's creation "
+            "returned): 'Authorization: Bearer <owner_token>'",
+            code="bad_owner_token",
+        )
     return creds.credentials
+
+
+def _owner_token(
+    creds: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)],
+) -> str:
+    return bearer_owner_token(creds)
 
 
 OwnerToken = Annotated[str, Depends(_owner_token)]
@@ -85,12 +99,24 @@ RoomId = Annotated[str, Path(pattern=AVATAR_ID, description="room id")]
 RoomKey = Annotated[str | None, Security(_room_key)]
 
 
-async def _owned_avatar(avatar_id: AvatarId, token: OwnerToken, store: StoreDep) -> str:
-    match = await store.owner_matches(avatar_id, token)
-    if match is None:
-        raise NotFound(f"no avatar {avatar_id!r}")
-    if not match:
-        raise Forbidden(f"that is not the owner token of avatar {avatar_id!r}", code="not_owner")
+async def check_owner(services: Services, avatar_id: str, token: str) -> None:
+    """Pass when ``token`` is the owner token of ``avatar_id``. Otherwise 403 not_owner,
+    whether or not the avatar exists, except to the holder of a token this server bound
+    to that id (auth.owner_token): it learns the avatar is gone (404)."""
+    match = (
+        await services.store.owner_matches(avatar_id, token)
+        if auth.owner_token_well_formed(token)
+        else False
+    )
+    if match:
+        return
+    if match is None and auth.owner_token_bound(services.secret, avatar_id, token):
+        raise NotFound(f"no avatar {avatar_id!r} (that is its owner token: it was deleted)")
+    raise Forbidden(f"that is not the owner token of avatar {avatar_id!r}", code="not_owner")
+
+
+async def _owned_avatar(avatar_id: AvatarId, token: OwnerToken, services: ServicesDep) -> str:
+    await check_owner(services, avatar_id, token)
     return avatar_id
 
 

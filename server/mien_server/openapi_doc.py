@@ -1,8 +1,10 @@
 """The published OpenAPI document, made to say exactly what this server accepts: FastAPI's
 document, then
 
-- security as configured: ``X-API-Key`` only when ``MIEN_API_KEY`` is set; the join
-  token route's room key is one of two ways in (an invite in the body is the other);
+- security as configured: ``X-API-Key`` only when ``MIEN_API_KEY`` is set; a route's
+  credentials all required (one requirement object), except the real alternatives: the
+  join token route's room key or an invite in the body, an expression's owner token or
+  the operator's key;
 - multipart file fields are plain binary parts (never ``null``), a bundle has at least
   one file, and photo fields name their media types (PNG, JPEG);
 - a pair of integers is ``items`` with min/maxItems 2, not ``prefixItems``;
@@ -71,15 +73,23 @@ def _security(doc: dict[str, Any], settings: Settings) -> None:
             if not settings.api_key:
                 reqs = [r for r in reqs if "ApiKey" not in r]
             if reqs:
-                op["security"] = reqs
+                # FastAPI lists each Security dependency as its own requirement, which
+                # OpenAPI reads as "any one of"; a route needs all of them (POST
+                # /api/expressions with MIEN_API_KEY: the key and an owner token)
+                op["security"] = [{k: v for r in reqs for k, v in r.items()}]
             else:
                 del op["security"]
     if not settings.api_key:
         schemes.pop("ApiKey", None)
-    # POST /api/rooms/{room_id}/tokens: the room key, or an invite in the body
+    # The real alternatives. POST /api/rooms/{room_id}/tokens: the room key, or an
+    # invite in the body.
     tokens = doc["paths"].get(f"{_ROOM}/tokens", {}).get("post")
     if tokens is not None and "security" in tokens:
         tokens["security"] = [*tokens["security"], {}]
+    # DELETE /api/expressions/{name}: its avatar's owner token, or the operator's key.
+    expression = doc["paths"].get("/api/expressions/{name}", {}).get("delete")
+    if expression is not None and "security" in expression and settings.api_key:
+        expression["security"] = [*expression["security"], {"ApiKey": []}]
 
 
 def _body_schema(doc: dict[str, Any], op: dict[str, Any], media: str) -> dict[str, Any] | None:

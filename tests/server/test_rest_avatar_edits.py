@@ -87,9 +87,12 @@ def test_bad_uvset_refused_and_nothing_changed(
 def test_uvset_needs_owner(client: httpx.Client, kept: dict[str, Any]) -> None:
     url = f"/api/avatars/{kept['id']}/uvset"
     uv = client.get(url).json()
-    refused(client.put(url, json=uv), 401)
-    refused(client.put(url, json=uv, headers={"Authorization": "Bearer x"}), 403)
-    refused(client.put("/api/avatars/none/uvset", json=uv, headers=kept["auth"]), 404)
+    refused(client.put(url, json=uv), 401, "owner_token_required")
+    refused(client.put(url, json=uv, headers={"Authorization": "Bearer x"}), 401, "bad_owner_token")
+    unknown = {"Authorization": "Bearer " + "A" * 32}  # an owner token's form, no avatar's
+    refused(client.put(url, json=uv, headers=unknown), 403, "not_owner")
+    # another avatar's id: its token is not that avatar's (whether or not it exists)
+    refused(client.put("/api/avatars/none/uvset", json=uv, headers=kept["auth"]), 403, "not_owner")
 
 
 def test_replace_pupil_mask_rebuilds_pupil_layers(

@@ -387,11 +387,18 @@ def test_delete_needs_the_owner_token(
     body = client.post("/api/avatars/bundle", files=bundle_files(astronaut_bundle)).json()
     url = f"/api/avatars/{body['id']}"
     refused(client.delete(url), 401, "owner_token_required")
-    refused(client.delete(url, headers={"Authorization": "Bearer wrong"}), 403, "not_owner")
+    wrong = {"Authorization": "Bearer wrong"}  # not an owner token's form
+    refused(client.delete(url, headers=wrong), 401, "bad_owner_token")
+    unknown = {"Authorization": "Bearer " + "A" * 32}  # the form, no avatar's token
+    refused(client.delete(url, headers=unknown), 403, "not_owner")
     assert client.get(url).status_code == 200
     auth = {"Authorization": f"Bearer {body['owner_token']}"}
     assert client.delete(url, headers=auth).status_code == 204
     refused(client.get(url), 404)
-    refused(client.delete(url, headers=auth), 404)
+    # its owner is told it is gone; any other credential is refused as before the delete
+    refused(client.delete(url, headers=auth), 404, "not_found")
+    refused(client.delete(url), 401, "owner_token_required")
+    refused(client.delete(url, headers=wrong), 401, "bad_owner_token")
+    refused(client.delete(url, headers=unknown), 403, "not_owner")
     # Its rows are gone, and blobs no other avatar shares with it.
     assert live_server.counts() == before

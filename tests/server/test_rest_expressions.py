@@ -113,7 +113,9 @@ def add(c: httpx.Client, name: str, auth: dict[str, str] | None) -> httpx.Respon
 def test_adding_needs_an_avatars_owner_token(client: httpx.Client, live_server: Any) -> None:
     before = live_server.counts()
     refused(add(client, "anon", None), 401, "owner_token_required")
-    refused(add(client, "anon", {"Authorization": "Bearer not-a-token"}), 403, "not_owner")
+    refused(add(client, "anon", {"Authorization": "Bearer not-a-token"}), 401, "bad_owner_token")
+    unknown = {"Authorization": "Bearer " + "A" * 32}  # an owner token's form, no avatar's
+    refused(add(client, "anon", unknown), 403, "not_owner")
     assert live_server.counts() == before
 
 
@@ -167,7 +169,9 @@ def test_delete_by_its_owner_only(
     refused(client.delete("/api/expressions/gone-soon"), 401, "owner_token_required")
     refused(client.delete("/api/expressions/gone-soon", headers=theirs), 403, "not_owner")
     bogus = {"Authorization": "Bearer nope"}
-    refused(client.delete("/api/expressions/gone-soon", headers=bogus), 403, "not_owner")
+    refused(client.delete("/api/expressions/gone-soon", headers=bogus), 401, "bad_owner_token")
+    unknown = {"Authorization": "Bearer " + "A" * 32}
+    refused(client.delete("/api/expressions/gone-soon", headers=unknown), 403, "not_owner")
     refused(client.delete("/api/expressions/happy", headers=mine), 403, "builtin")
     refused(client.delete("/api/expressions/never-was", headers=mine), 404, "not_found")
     refused(client.delete("/api/expressions/Bad%20Name", headers=mine), 422)

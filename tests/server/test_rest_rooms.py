@@ -157,8 +157,10 @@ def test_join_token_refusals(
     # Someone else's avatar: its owner token was not presented.
     stolen = [{"id": avatars[0]["id"], "owner_token": avatars[1]["owner_token"]}]
     refused(client.post(url, json={"avatars": stolen}, headers=key), 403, "not_owner")
-    ghost = [{"id": "ghost", "owner_token": "x"}]
-    refused(client.post(url, json={"avatars": ghost}, headers=key), 404)
+    # no such avatar: refused as a wrong token is (403), whatever the token's form
+    for token in ("x", "A" * 32, avatars[0]["owner_token"]):
+        ghost = [{"id": "ghost", "owner_token": token}]
+        refused(client.post(url, json={"avatars": ghost}, headers=key), 403, "not_owner")
     refused(client.post("/api/rooms/nope/tokens", json={}, headers=key), 404)
     refused(client.post(url, json={"ttl_s": 0}, headers=key), 422, "invalid_request")
 

@@ -22,7 +22,14 @@ from mien_face.errors import BundleError, UVSetError
 from mien_face.fit import fit_photo
 from mien_face.uvset import UVSet
 from mien_protocol.errors import CloseCode
-from mien_server.api_models import Avatar, AvatarCreated, AvatarList, error_responses
+from mien_server import auth
+from mien_server.api_models import (
+    OWNER_ROUTE,
+    Avatar,
+    AvatarCreated,
+    AvatarList,
+    error_responses,
+)
 from mien_server.deps import ApiKeyGuard, AvatarId, OwnedAvatar, Services, ServicesDep, StoreDep
 from mien_server.errors import Gone, NotFound, Unprocessable
 from mien_server.routers import images
@@ -93,6 +100,7 @@ async def _store_new(services: Services, fitted: images.Fitted, name: str) -> Av
         uvset=fitted.uvset,
         meta=fitted.meta,
         texture_size=fitted.texture_size,
+        mint_token=lambda avatar_id: auth.owner_token(services.secret, avatar_id),
     )
     return AvatarCreated(**avatar_out(rec).model_dump(), owner_token=token)
 
@@ -233,7 +241,8 @@ async def get_avatar(avatar_id: AvatarId, store: StoreDep) -> Avatar:
     "/{avatar_id}",
     status_code=204,
     response_class=Response,
-    responses=error_responses(401, 403, 404, 422),
+    responses=error_responses(401, 403, 404, 422, described=OWNER_ROUTE),
+    summary="Delete an avatar (its owner token)",
 )
 async def delete_avatar(avatar_id: OwnedAvatar, store: StoreDep, request: Request) -> Response:
     if not await store.delete_avatar(avatar_id):
@@ -269,7 +278,7 @@ async def get_uvset(avatar_id: AvatarId, store: StoreDep) -> dict[str, Any]:
 @router.put(
     "/{avatar_id}/uvset",
     response_model=dict[str, Any],
-    responses=error_responses(400, 401, 403, 404, 410, 413, 422),
+    responses=error_responses(400, 401, 403, 404, 410, 413, 422, described=OWNER_ROUTE),
     summary="Replace the UV set (validated against the mesh)",
 )
 async def put_uvset(
@@ -294,7 +303,7 @@ async def put_uvset(
 @router.put(
     "/{avatar_id}/images/{image}",
     response_model=Avatar,
-    responses=error_responses(400, 401, 403, 404, 410, 413, 422),
+    responses=error_responses(400, 401, 403, 404, 410, 413, 422, described=OWNER_ROUTE),
     summary="Replace the eyes-closed image, a mask or the wrinkle image",
 )
 async def put_image(

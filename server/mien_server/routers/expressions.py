@@ -18,8 +18,8 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from mien_face.expressions import BUILTIN, ExpressionLibrary
 from mien_server.api_models import EXPRESSION_NAME, ExpressionIn, Library, error_responses
-from mien_server.deps import ApiKeyGuard, OwnerToken, ServicesDep, StoreDep
-from mien_server.errors import Forbidden, NotFound, Unauthorized
+from mien_server.deps import ApiKeyGuard, OwnerToken, ServicesDep, StoreDep, bearer_owner_token
+from mien_server.errors import Forbidden, NotFound
 from mien_server.store import Store
 
 router = APIRouter(prefix="/api/expressions", tags=["expressions"])
@@ -27,6 +27,22 @@ router = APIRouter(prefix="/api/expressions", tags=["expressions"])
 _maybe_bearer = HTTPBearer(
     auto_error=False, scheme_name="OwnerToken", description="the avatar's owner token"
 )
+
+
+_ADD = {
+    401: "No X-API-Key when the server has one (api_key_required); no owner token "
+    "(owner_token_required) or a bearer token without an owner token's form (bad_owner_token)",
+    403: "Not this server's X-API-Key (bad_api_key), or a bearer token that is no avatar's "
+    "owner token (not_owner)",
+}
+_DELETE = {
+    401: "Neither the operator's X-API-Key nor an owner token (owner_token_required), or a "
+    "bearer token without an owner token's form (bad_owner_token); checked before the "
+    "expression is looked up",
+    403: "A bearer token that is no avatar's owner token, or another avatar's expression "
+    "(not_owner); a shipped expression (builtin)",
+    404: "No such user-defined expression (to its owner or the operator)",
+}
 
 
 def library_out(lib: ExpressionLibrary, custom: list[str]) -> Library:
@@ -53,7 +69,7 @@ async def get_library(store: StoreDep) -> Library:
     status_code=201,
     response_model=Library,
     dependencies=[ApiKeyGuard],
-    responses=error_responses(400, 401, 403, 409, 413, 422),
+    responses=error_responses(400, 401, 403, 409, 413, 422, described=_ADD),
     summary="Add an expression made of existing cues (owned by the bearer's avatar)",
 )
 async def add_expression(body: ExpressionIn, token: OwnerToken, services: ServicesDep) -> Library:
@@ -73,7 +89,7 @@ async def add_expression(body: ExpressionIn, token: OwnerToken, services: Servic
 @router.delete(
     "/{name}",
     response_model=Library,
-    responses=error_responses(401, 403, 404, 422),
+    responses=error_responses(401, 403, 404, 422, described=_DELETE),
     summary="Delete a user-defined expression (its avatar's owner token, or X-API-Key)",
 )
 async def delete_expression(
@@ -90,13 +106,8 @@ async def delete_expression(
     operator = bool(key and given) and hmac.compare_digest(given.encode(), (key or "").encode())
     owner: str | None = None
     if not operator:
-        if creds is None or not creds.credentials:
-            raise Unauthorized(
-                "deleting an expression needs its avatar's owner token: "
-                "'Authorization: Bearer <owner_token>'",
-                code="owner_token_required",
-            )
-        owner = await _owner(store, creds.credentials)
+        # none, or one without an owner token's form: 401 (before the name is looked up)
+        owner = await _owner(store, bearer_owner_token(creds))
     if name in BUILTIN:
         raise Forbidden(f"{name!r} is a shipped expression; it cannot be deleted", code="builtin")
     outcome = await store.delete_expression(name, owner)

@@ -22,6 +22,7 @@ from fastapi import APIRouter, Path, Query, Request
 
 from mien_server import auth
 from mien_server.api_models import (
+    ROOM_KEY_ROUTE,
     Invite,
     JoinToken,
     Revoked,
@@ -31,7 +32,15 @@ from mien_server.api_models import (
     TokenRequest,
     error_responses,
 )
-from mien_server.deps import ApiKeyGuard, RoomId, RoomKey, Services, ServicesDep, StoreDep
+from mien_server.deps import (
+    ApiKeyGuard,
+    RoomId,
+    RoomKey,
+    Services,
+    ServicesDep,
+    StoreDep,
+    check_owner,
+)
 from mien_server.errors import Forbidden, NotFound, TokenError, Unauthorized
 from mien_server.store import RoomRecord
 
@@ -39,6 +48,14 @@ router = APIRouter(prefix="/api/rooms", tags=["rooms"])
 
 INVITE_TTL_S = 7 * 24 * 3600
 JTI = r"^[A-Za-z0-9._~-]{1,64}$"
+JOIN_TOKEN_ROUTE = {
+    401: "Neither a room key (X-Room-Key) nor an invite (body 'invite'): room_key_required",
+    403: "Not this room's key (bad_room_key); an invite refused (invite_bad_token, "
+    "invite_expired, invite_wrong_room, invite_revoked, ...); or an avatar claim whose "
+    "owner_token is not that avatar's (not_owner), whether or not the avatar exists",
+    404: "No such room (with a room key given), or an avatar claim's own owner token "
+    "(one this server bound to its id) for an avatar since deleted",
+}
 
 
 def invite_link(services: Services, room_id: str, token: str) -> str:
@@ -106,12 +123,13 @@ async def get_room(room_id: RoomId, services: ServicesDep) -> Room:
 
 
 async def _check_room_key(store: StoreDep, room_id: str, key: str | None) -> None:
-    if await store.get_room(room_id) is None:
-        raise NotFound(f"no room {room_id!r}")
+    # the credential first: none is 401 whatever the id
     if not key:
         raise Unauthorized(
             "this needs the room key in header 'X-Room-Key'", code="room_key_required"
         )
+    if await store.get_room(room_id) is None:
+        raise NotFound(f"no room {room_id!r}")
     if not await store.room_key_matches(room_id, key):
         raise Forbidden(f"that is not the key of room {room_id!r}", code="bad_room_key")
 
@@ -120,7 +138,7 @@ async def _check_room_key(store: StoreDep, room_id: str, key: str | None) -> Non
     "/{room_id}/invites",
     status_code=201,
     response_model=Invite,
-    responses=error_responses(401, 403, 404, 422),
+    responses=error_responses(401, 403, 404, 422, described=ROOM_KEY_ROUTE),
     summary="Mint an invite link",
 )
 async def create_invite(room_id: RoomId, services: ServicesDep, room_key: RoomKey = None) -> Invite:
@@ -132,15 +150,13 @@ async def create_invite(room_id: RoomId, services: ServicesDep, room_key: RoomKe
     "/{room_id}/tokens",
     status_code=201,
     response_model=JoinToken,
-    responses=error_responses(400, 401, 403, 404, 413, 422),
+    responses=error_responses(400, 401, 403, 404, 413, 422, described=JOIN_TOKEN_ROUTE),
     summary="Mint a join token for the avatars whose owner tokens are given",
 )
 async def create_join_token(
     room_id: RoomId, body: TokenRequest, services: ServicesDep, room_key: RoomKey = None
 ) -> JoinToken:
     store = services.store
-    if await store.get_room(room_id) is None:
-        raise NotFound(f"no room {room_id!r}")
     if room_key:
         await _check_room_key(store, room_id, room_key)
     elif body.invite:
@@ -155,6 +171,8 @@ async def create_join_token(
         why = await store.token_refusal(room_id, claims.jti, claims.issued_at)
         if why is not None:
             raise Forbidden(f"invite: {why}", code="invite_revoked")
+        if await store.get_room(room_id) is None:
+            raise NotFound(f"no room {room_id!r}")
     else:
         raise Unauthorized(
             "this needs the room key (header 'X-Room-Key') or an invite token (body 'invite')",
@@ -162,11 +180,9 @@ async def create_join_token(
         )
     ids: list[str] = []
     for claim in body.avatars:
-        match = await store.owner_matches(claim.id, claim.owner_token)
-        if match is None:
-            raise NotFound(f"no avatar {claim.id!r}")
-        if not match:
-            raise Forbidden(f"that is not the owner token of avatar {claim.id!r}", code="not_owner")
+        # 403 not_owner for a token that is not the avatar's, whether or not it exists;
+        # 404 only to the holder of its own (bound) owner token once it is deleted
+        await check_owner(services, claim.id, claim.owner_token)
         if claim.id not in ids:
             ids.append(claim.id)
     cap = services.settings.join_token_ttl_s
@@ -180,7 +196,7 @@ async def create_join_token(
 @router.delete(
     "/{room_id}/tokens/{jti}",
     response_model=Revoked,
-    responses=error_responses(401, 403, 404, 422),
+    responses=error_responses(401, 403, 404, 422, described=ROOM_KEY_ROUTE),
     summary="Revoke one join or invite token of the room (by its jti)",
 )
 async def revoke_token(
@@ -201,7 +217,7 @@ async def revoke_token(
 @router.delete(
     "/{room_id}/tokens",
     response_model=Revoked,
-    responses=error_responses(401, 403, 404, 422),
+    responses=error_responses(401, 403, 404, 422, described=ROOM_KEY_ROUTE),
     summary="Revoke every join and invite token of the room issued until now",
 )
 async def revoke_room_tokens(

@@ -15,7 +15,7 @@ import hashlib
 import json
 import secrets
 import time
-from collections.abc import AsyncIterator, Mapping
+from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -249,11 +249,13 @@ class Store:
         uvset: dict[str, Any],
         meta: dict[str, Any],
         texture_size: tuple[int, int],
+        mint_token: Callable[[str], str] | None = None,
     ) -> tuple[AvatarRecord, str]:
         """Store an avatar and every file of its bundle in one transaction. ``files``
-        excludes avatar.json (composed here from ``meta``). Returns (record, owner token)."""
-        token = auth.new_secret()
+        excludes avatar.json (composed here from ``meta``). Returns (record, owner token):
+        ``mint_token(avatar_id)``'s (the REST API binds it to the id), else a random one."""
         avatar_id = new_id()
+        token = mint_token(avatar_id) if mint_token is not None else auth.new_secret()
         meta = {k: v for k, v in meta.items() if k != "files"}
         meta["name"] = name
         async with self._write() as s:
