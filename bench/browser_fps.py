@@ -9,7 +9,9 @@ connection driving all N avatars, the page a watcher (join token without avatars
 Per path and N it prints: fps (median of 1 s windows of requestAnimationFrame callbacks),
 p95 frame time (rAF interval), stalls (intervals > 250 ms), and the page's main-thread
 busy share (Chrome's Performance.getMetrics TaskDuration over the window), and the CPU
-time of Chromium's GPU process (where SwiftShader rasterises) per frame.
+time of Chromium's GPU process (where SwiftShader rasterises) per frame. Beside them, per
+N, the floor: the same browser presenting a bare WebGL 2 canvas of the room canvas's size,
+only cleared each frame (no draw) -- what the browser costs before mien draws anything.
 Usage: ``python bench/browser_fps.py [--avatars 20 50] [--seconds 10] [--paths tiles grid]
 [--shots DIR]`` (``--shots`` saves a 1280×800 screenshot per path and N)."""
 
@@ -40,6 +42,21 @@ from browser_helpers import (  # noqa: E402
 
 FACES = 5  # distinct synthetic faces, cycled over the avatars
 TICK_HZ = 30.0
+
+# The floor: a page holding only a WebGL 2 canvas of the room's canvas size, cleared to a new
+# colour every frame (no draw): what Chromium and SwiftShader cost to present that canvas at
+# all. Run beside the room's paths, it says how much of a frame is mien's drawing.
+FLOOR_PAGE = b"""<!doctype html><html><body style="margin:0">
+<canvas id="c"></canvas><script>
+const q = new URLSearchParams(location.search), c = document.getElementById("c");
+c.width = +q.get("w"); c.height = +q.get("h");
+const gl = c.getContext("webgl2", {antialias: false, premultipliedAlpha: false,
+  preserveDrawingBuffer: true});
+window.__fps = []; let k = 0;
+(function tick(ts) { window.__fps.push(ts); k += 1;
+  gl.clearColor((k % 7) / 7, 0.3, 0.5, 1); gl.clear(gl.COLOR_BUFFER_BIT);
+  requestAnimationFrame(tick); })(performance.now());
+</script></body></html>"""
 
 # rAF timestamps into window.__fps (installed before the page's scripts run)
 RAF_PROBE = """window.__fps = []; (function tick(ts) { window.__fps.push(ts);
@@ -204,21 +221,68 @@ def measure(page: Any, path: str, seconds: float, shot: Path | None) -> dict[str
     g1 = gpu_cpu_s()
     ts: list[float] = page.evaluate(f"window.__fps.slice({start})")
     tile = page.evaluate("mienTest.tileSize()")
+    canvas = page.evaluate(
+        "[mienTest.view().stage.canvas.width, mienTest.view().stage.canvas.height]"
+    )
     if shot is not None:
         page.screenshot(path=str(shot))
     cdp.detach()
+    return summarise(ts, seconds) | {
+        "path": path,
+        "tile_px": tile,
+        "canvas": canvas,
+        "busy_pct": 100 * (b1 - b0) / (w1 - w0),
+        "gpu_ms_per_frame": 1000 * (g1 - g0) / max(1, len(ts)),
+    }
+
+
+def summarise(ts: list[float], seconds: float) -> dict[str, Any]:
+    """fps (median of 1 s windows), p95 frame interval, stalls, frames, from rAF times."""
     gaps = [b - a for a, b in itertools.pairwise(ts)]
-    starts = range(int(ts[0]), int(ts[-1]) - 999, 1000)
+    starts = range(int(ts[0]), int(ts[-1]) - 999, 1000) if ts else range(0)
     windows = [sum(1 for t in ts if a <= t < a + 1000) for a in starts]
     gaps.sort()
     return {
-        "path": path,
-        "tile_px": tile,
         "fps_median": statistics.median(windows) if windows else len(ts) / seconds,
         "p95_ms": gaps[int(0.95 * (len(gaps) - 1))] if gaps else float("nan"),
         "stalls": sum(1 for g in gaps if g > 250),
-        "busy_pct": 100 * (b1 - b0) / (w1 - w0),
         "frames": len(ts),
+    }
+
+
+def floor(browser: Any, canvas: list[int], seconds: float) -> dict[str, Any]:
+    """The floor (FLOOR_PAGE) for a canvas of this size, in the same browser and viewport."""
+    import http.server
+
+    class Page(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            self.send_response(200)
+            self.send_header("content-type", "text/html")
+            self.send_header("content-length", str(len(FLOOR_PAGE)))
+            self.end_headers()
+            self.wfile.write(FLOOR_PAGE)
+
+        def log_message(self, *a: Any) -> None:
+            pass
+
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    try:
+        page = context.new_page()
+        page.goto(f"http://127.0.0.1:{httpd.server_address[1]}/?w={canvas[0]}&h={canvas[1]}")
+        time.sleep(1.5)
+        start = page.evaluate("window.__fps.length")
+        g0 = gpu_cpu_s()
+        time.sleep(seconds)
+        g1 = gpu_cpu_s()
+        ts: list[float] = page.evaluate(f"window.__fps.slice({start})")
+    finally:
+        context.close()
+        httpd.shutdown()
+    return summarise(ts, seconds) | {
+        "path": "floor",
+        "canvas": canvas,
         "gpu_ms_per_frame": 1000 * (g1 - g0) / max(1, len(ts)),
     }
 
@@ -274,6 +338,14 @@ def run_room(
                     flush=True,
                 )
             page.context.close()
+            r = floor(browser, rows[-1]["canvas"], seconds) | {"avatars": n}
+            rows.append(r)
+            print(
+                f"N={n:3d} floor (canvas {r['canvas'][0]}x{r['canvas'][1]} only cleared): "
+                f"{r['fps_median']:5.1f} fps median, p95 frame {r['p95_ms']:6.1f} ms, "
+                f"GPU process {r['gpu_ms_per_frame']:5.1f} ms CPU/frame ({r['frames']} frames)",
+                flush=True,
+            )
         finally:
             if bots is not None:
                 bots.close()
