@@ -78,7 +78,7 @@ def redis_counters(redis: RedisServer) -> tuple[int, int, int]:
     return calls, inp, out
 
 
-def _load_main(urls: list[str], tokens: list[str], seconds: float, ready: Any) -> None:
+def _load_main(urls: list[str], tokens: list[str], stop: Any, ready: Any) -> None:
     """Load members: join, drive at 30 Hz, read frames without decoding them (headers
     only; pings, the server's read probes, answered). Raw sockets and one selectors loop,
     as mien_loadtest's bots: a websockets-library client costs several times the CPU, and
@@ -103,10 +103,10 @@ def _load_main(urls: list[str], tokens: list[str], seconds: float, ready: Any) -
         socks.append((sock, slots[0] if slots else -1, buf))
         sel.register(sock, selectors.EVENT_READ, len(socks) - 1)
     ready.set()
-    deadline = time.monotonic() + seconds
+    deadline = time.monotonic() + 600  # bounded, whatever happens to the bench
     next_tick = time.monotonic()
     k = 0
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and not (k % 30 == 0 and stop.is_set()):
         if time.monotonic() >= next_tick:
             k += 1
             next_tick += 1 / 30
@@ -256,10 +256,11 @@ async def measure(
     ctx = multiprocessing.get_context("spawn")
     rest_urls, rest_tokens = urls[PROBES:n], list(room.tokens[PROBES:n])
     ready = [ctx.Event() for _ in range(2)]
+    stop = ctx.Event()
     loads = [
         ctx.Process(
             target=_load_main,
-            args=(rest_urls[k::2], rest_tokens[k::2], seconds + 8, ready[k]),
+            args=(rest_urls[k::2], rest_tokens[k::2], stop, ready[k]),
             daemon=True,
         )
         for k in range(2)
@@ -270,7 +271,9 @@ async def measure(
         since = time.monotonic()
         await wait_until(lambda: in_sync(probes, since), 30)
         for ev in ready:  # the load members have joined
-            await asyncio.to_thread(ev.wait, 120)
+            if not await asyncio.to_thread(ev.wait, 180):
+                raise RuntimeError(f"{label}: the load members did not join in 180 s")
+        print(f"  {label}: {n} members joined in {time.monotonic() - since:.1f} s", flush=True)
         await asyncio.sleep(2.0)  # and settle
         for p in probes:
             p.samples.clear()
@@ -314,6 +317,7 @@ async def measure(
         return out
     finally:
         await asyncio.gather(*(p.stop() for p in probes))
+        stop.set()
         for load in loads:
             load.join(15)
             if load.is_alive():

@@ -450,6 +450,7 @@ class ClusterRoom:
         self.frame_at = -1e9
         self.owner_gap = rr.tick
         self.up_at = -1e9
+        self.hop = 0.001  # (follower) Redis round trip, smoothed (_send_up): uplink timing
         self.kick = asyncio.Event()
         self._candidate = 0  # the token offered in the last lease attempt
         self.sync_at = -1e9  # when the last sync went
@@ -827,7 +828,9 @@ class ClusterRoom:
         change, but timed to reach the owner just before its next frame, and at most one
         uplink per owner frame."""
         gap = self.owner_gap
-        target = self.frame_at + gap - UP_MARGIN_S
+        # frame_at is when the owner's frame reached us, a Redis hop after it went, and
+        # the uplink takes another: aim that much earlier (at most half a gap)
+        target = self.frame_at + gap - min(gap / 2, UP_MARGIN_S + 2 * self.hop)
         if self.up_at > self.frame_at:  # sent since the last frame: wait for the next
             target += gap
         if self.up_ctl:
@@ -889,10 +892,15 @@ class ClusterRoom:
         self.sending = self.loop.create_task(self._send_up(data))
 
     async def _send_up(self, data: bytes) -> None:
+        t0 = self.loop.time()
         try:
             await self.node.publish(self.ch_up, data)
         except (RedisError, OSError) as exc:
             log.debug("cluster: room %s: uplink lost: %s", self.id, exc)
+            return
+        # the Redis round trip, up at once, down slowly (a busy moment is remembered)
+        rtt = min(0.05, self.loop.time() - t0)
+        self.hop = rtt if rtt > self.hop else 0.95 * self.hop + 0.05 * rtt
 
     # -- follower: the owner's messages ------------------------------------------------------
 
