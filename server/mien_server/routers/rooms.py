@@ -53,8 +53,8 @@ JOIN_TOKEN_ROUTE = {
     403: "Not this room's key (bad_room_key); an invite refused (invite_bad_token, "
     "invite_expired, invite_wrong_room, invite_revoked, ...); or an avatar claim whose "
     "owner_token is not that avatar's (not_owner), whether or not the avatar exists",
-    404: "No such room (with a room key given), or an avatar claim's own owner token "
-    "(one this server bound to its id) for an avatar since deleted",
+    404: "No such room (given a room key, or an invite for another room), or an avatar "
+    "claim's own owner token (one this server bound to its id) for an avatar since deleted",
 }
 
 
@@ -165,6 +165,9 @@ async def create_join_token(
         except TokenError as e:
             raise Forbidden(f"invite: {e}", code=f"invite_{e.code}") from None
         if claims.room != room_id:
+            # a good invite with a mangled room id in the link: say the room is not there
+            if await store.get_room(room_id) is None:
+                raise NotFound(f"no room {room_id!r}")
             raise Forbidden(
                 f"the invite is for room {claims.room!r}, not {room_id!r}", code="invite_wrong_room"
             )
