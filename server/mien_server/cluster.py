@@ -46,7 +46,9 @@ import redis.asyncio as aioredis
 from redis.exceptions import RedisError
 
 from mien_protocol import blocks
+from mien_protocol.control import MAX_LATENCY_MS
 from mien_protocol.errors import CloseCode
+from mien_protocol.messages import MOUTH_VERSION
 
 from . import framing
 from .errors import Refusal, RoomError
@@ -141,6 +143,8 @@ class Runtime(Protocol):
     def changed(self) -> None: ...
 
     def changed_at(self, t: float) -> None: ...
+
+    def report_latency(self, now: float) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -445,6 +449,15 @@ class ClusterRoom:
         self.remotes: dict[RemoteKey, float] = {}
         self.ctl: dict[str, Any] = {}
         self.hello = False
+        # owner: the v4 Latency figures each follower sent (node -> slot -> ms), and
+        # whether the next report goes down whole (a node registered members: it may hold
+        # none of it)
+        self.latency_remote: dict[str, dict[int, int]] = {}
+        self.latency_whole = False
+        # follower: the owner's last room-wide Latency figures (slot -> ms), and whether
+        # ours go up at the next pass whatever moved (a sync: the owner may hold none)
+        self.room_latency: dict[int, int] = {}
+        self.latency_resend = False
         # follower: resyncs and leaves for the next uplink; when the owner's frame came
         self.up_ctl: dict[str, Any] = {}
         self.frame_at = -1e9
@@ -515,6 +528,8 @@ class ClusterRoom:
         self.n = 0
         self.remotes.clear()
         self.ctl = {}
+        self.latency_remote.clear()
+        self.room_latency = {}
         old = room.epoch
         room.reset(_new_epoch(old))
         self._reseat(own=True)
@@ -535,6 +550,7 @@ class ClusterRoom:
         self.owner = False
         self.remotes.clear()
         self.ctl = {}
+        self.latency_remote.clear()
         rr.room.reset(rr.room.epoch)
         self._reseat(own=False)
         self.node.want(self.ch_up.encode(), None)
@@ -817,6 +833,7 @@ class ClusterRoom:
             self._drain_pending(local)
         self.rr.room.pending.clear()
         self.sync_at = now
+        self.latency_resend = True
         self.up_ctl["sync"] = [self._describe(m) for m in self.locals.values()]
         self.up_ctl.pop("join", None)
         self.up_ctl.pop("resync", None)
@@ -984,6 +1001,11 @@ class ClusterRoom:
             if f is None:
                 f = framed[i] = framing.message(payloads[i])
             conn.send_framed(f)
+        if "lat" in ctl:  # the owner's report pass (None: no figure moved)
+            lat = ctl["lat"]
+            if lat is not None:
+                self.room_latency = {int(s): int(v) for s, v in lat.items()}
+            self.rr.report_latency(self.loop.time())
 
     # -- owner: the followers' messages ----------------------------------------------------
 
@@ -1002,6 +1024,8 @@ class ClusterRoom:
         room = rr.room
         for mid in ctl.get("leave", ()):
             self._leave_remote(RemoteKey(node, mid))
+        if "sync" in ctl or "join" in ctl:
+            self.latency_whole = True  # that node may hold no report yet
         if "sync" in ctl:
             listed = set()
             for rec in ctl["sync"]:
@@ -1022,6 +1046,10 @@ class ClusterRoom:
             else:  # not (or no longer) seated here: its node registers it again
                 self.ctl.setdefault("unknown", []).append(mid)
                 rr.changed()
+        lat = ctl.get("lat")
+        if isinstance(lat, dict):  # that node's drivers' round trips, all of them
+            cap = MAX_LATENCY_MS
+            self.latency_remote[node] = {int(s): max(0, min(cap, int(v))) for s, v in lat.items()}
         pos = 0
         driver = room.driver
         merged = 0
@@ -1063,6 +1091,8 @@ class ClusterRoom:
         if self.remotes.pop(key, None) is None and key not in rr.room.members:
             return
         rr.room.leave(key)
+        if key.node in self.latency_remote and not any(k.node == key.node for k in self.remotes):
+            del self.latency_remote[key.node]  # its last member here left
         rr.m_members.set(len(rr.room.members))
         rr.changed()
         rr.rt.drop_if_empty(rr)
@@ -1150,6 +1180,59 @@ class ClusterRoom:
         if n < 0 and self.owner and token == self.token:
             log.warning("cluster: room %s: publish refused (lease lost)", self.id)
             self.become_follower()
+
+    # -- v4 Latency reports (RoomRuntime.report_latency) --------------------------------------
+
+    def remote_latency(self) -> dict[int, int]:
+        """(owner) the round trips the followers sent, for the slots each still drives
+        here (the others are dropped)."""
+        driver = self.rr.room.driver
+        out: dict[int, int] = {}
+        for node, figures in list(self.latency_remote.items()):
+            kept = {}
+            for slot, ms in figures.items():
+                key = driver.get(slot)
+                if isinstance(key, RemoteKey) and key.node == node:
+                    kept[slot] = ms
+            if len(kept) != len(figures):
+                self.latency_remote[node] = kept
+            out.update(kept)
+        return out
+
+    def publish_latency(self, figures: dict[int, int], moved: bool) -> None:
+        """(owner) after a report pass, in the next down message: the pass itself, when
+        the followers send their drivers' figures and tell their members, and with it
+        the room-wide figures when they moved (or a node may hold none) and a remote
+        member speaks v4 (``None``: nothing to tell). Nothing when no member is remote."""
+        if not self.remotes:
+            return
+        members = self.rr.room.members
+        v4 = any(
+            (m := members.get(key)) is not None and m.version >= MOUTH_VERSION
+            for key in self.remotes
+        )
+        whole = v4 and (moved or self.latency_whole)
+        if whole:
+            self.latency_whole = False
+        self.ctl["lat"] = {str(s): v for s, v in figures.items()} if whole else None
+        self.rr.changed()
+
+    def send_latency(self, figures: dict[int, int]) -> None:
+        """(follower) our drivers' round trips, all of them, to the owner in the next
+        uplink (at a report pass, when one moved, a slot went, or after a sync)."""
+        self.latency_resend = False
+        self.up_ctl["lat"] = {str(s): v for s, v in figures.items()}
+        self.rr.changed()
+        self.kick.set()
+
+    def live_v4(self) -> list[Connection]:
+        """(follower) our v4 members that hold the owner's Roster and frames: the ones a
+        report pass tells."""
+        return [
+            local.conn
+            for local in self.locals.values()
+            if local.live and local.version >= MOUTH_VERSION
+        ]
 
     # -- end -----------------------------------------------------------------------------------
 

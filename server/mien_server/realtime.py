@@ -28,7 +28,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs, urlsplit
@@ -68,7 +68,7 @@ from .errors import MienError, Refusal, RoomError, refusal
 from .framing import Payload
 from .limits import ConnectionCounter, Penalties, TokenBucket, Verdict
 from .metrics import Metrics
-from .room import Flush, Room
+from .room import Flush, MemberState, Room
 from .settings import Settings
 from .ws import PROTOCOL_KEY, REFUSAL, Connection
 
@@ -93,6 +93,75 @@ class Ticket:
 
 #: The most often a room tells its v4 members their latencies (SPEC.md "Latency").
 LATENCY_EVERY_S = 2.0
+
+
+def round_trips(members: dict[Hashable, MemberState]) -> dict[int, int]:
+    """Slot -> ms: the round trip of the connection of this node driving each slot (none
+    for a connection with no answered probe yet, or a member on another node)."""
+    ms: dict[int, int] = {}
+    for conn, member in members.items():
+        if isinstance(conn, Connection) and conn.rtt >= 0 and member.driven:
+            v = min(MAX_LATENCY_MS, round(conn.rtt * 1000))
+            for slot in member.driven:
+                ms[slot] = v
+    return ms
+
+
+class LatencyBook:
+    """What one room's members on this node were told of the drivers' round trips (v4
+    Latency, SPEC.md): ``held``, the figures they hold (slot -> ms), and ``told``, the
+    members that hold them. The same book serves one node, a cluster's owner and its
+    followers (each with the figures it has), and (``changes`` alone) what a follower
+    last sent its owner."""
+
+    __slots__ = ("held", "moved", "told")
+
+    def __init__(self) -> None:
+        self.held: dict[int, int] = {}
+        self.told: set[Connection] = set()
+        self.moved = False  # the last pass changed ``held``
+
+    def changes(self, ms: dict[int, int]) -> tuple[dict[int, int], bool]:
+        """Bring ``held`` to ``ms``: the slots that are new or moved by more than 1 ms
+        (taken in), and whether any slot was dropped (no longer in ``ms``: a receiver
+        drops a slot that leaves with the roster)."""
+        held = self.held
+        gone = [s for s in held if s not in ms]
+        for slot in gone:
+            del held[slot]
+        changed = {s: v for s, v in ms.items() if s not in held or abs(v - held[s]) > 1}
+        held.update(changed)
+        self.moved = bool(changed or gone)
+        return changed, bool(gone)
+
+    def tell(self, ms: dict[int, int], members: list[Connection]) -> int:
+        """One report pass: ``members`` (this node's v4 members that hold the Roster) are
+        told ``ms`` -- one that holds the previous reports gets only the slots that moved
+        (none: nothing is written), one that does not (new, or it was reading too slowly
+        at a pass) gets them all; each of the two is encoded and framed once, so a big
+        room's report costs a few bytes per change, not per driver. Returns the bytes
+        written."""
+        changed, _ = self.changes(ms)
+        held, told = self.held, self.told
+        now_told: set[Connection] = set()
+        texts: dict[bool, tuple[str, bytes]] = {}  # whole report?, (text, framed)
+        sent = 0
+        for conn in members:
+            whole = conn not in told
+            if not (held if whole else changed):
+                now_told.add(conn)  # nothing new to tell it: it holds what there is
+                continue
+            if not conn.writable():
+                continue  # reading slowly: it gets the whole report at a later pass
+            if whole not in texts:
+                body = held if whole else changed
+                text = encode_control(Latency(tuple(sorted(body.items()))))
+                texts[whole] = (text, framing.message(text))
+            text, framed = texts[whole]
+            sent += conn.send([text], _framed_as(framed))
+            now_told.add(conn)
+        self.told = now_told
+        return sent
 
 
 def _framed_as(framed: bytes) -> Callable[[Payload], bytes]:
@@ -186,11 +255,12 @@ class RoomRuntime:
         self.m_dropped = m.dropped.labels(info.id, "rate")
         self.m_skipped = m.skipped.labels(info.id)
         self.frames = FrameCache()
-        # v4 Latency reports: when the last pass ran, the figures the members were told
-        # (slot -> ms), and the v4 members that hold them (others get the whole report)
+        # v4 Latency reports: when the last pass ran; what this node's members were told
+        # and who holds it; (cluster follower) what went to the owner of our drivers'
+        # figures (its ``changes`` alone)
         self.latency_at = -1e9
-        self.latency_sent: dict[int, int] = {}
-        self.latency_told: set[Connection] = set()
+        self.latency = LatencyBook()
+        self.latency_up = LatencyBook()
         self.unsubscribe = rt.backplane.subscribe(rt.node, info.id, self.on_remote)
         # the room's share of the cluster (MIEN_REDIS_URL; cluster.py), None on one node
         self.link: ClusterRoom | None = None if rt.cluster is None else rt.cluster.attach(self)
@@ -313,49 +383,34 @@ class RoomRuntime:
 
     def report_latency(self, now: float) -> None:
         """Tell v4 members each driving connection's round trip (``Connection.rtt``), at
-        most every LATENCY_EVERY_S. A member that holds the previous reports gets only the
-        slots whose figure moved by more than 1 ms (none: nothing is written), one that
-        does not (new, or it was reading too slowly at a pass) gets them all; each of the
-        two is encoded and framed once per room, so a big room's report costs a few bytes
-        per change, not per driver."""
+        most every LATENCY_EVERY_S (``LatencyBook.tell``: the whole report to a member not
+        yet told, then the slots that moved). In a cluster (cluster.py) the report covers
+        every node's drivers: the owner adds the figures the followers sent it and puts
+        the room-wide map in its next down message; a follower (called when that message
+        comes) sends the owner its own drivers' figures when they moved and tells its
+        members the owner's map (with its own drivers' latest figures)."""
         self.latency_at = now
         members = self.room.members
-        ms: dict[int, int] = {}
-        for conn, member in members.items():
-            if not isinstance(conn, Connection):
-                continue
-            if conn.rtt >= 0:
-                v = min(MAX_LATENCY_MS, round(conn.rtt * 1000))
-                for slot in member.driven:
-                    ms[slot] = v
-        reported = self.latency_sent  # what the told members hold, for slots still driven
-        for slot in [s for s in reported if s not in ms]:
-            del reported[slot]  # a receiver drops a slot that leaves with the roster
-        changed = {s: v for s, v in ms.items() if s not in reported or abs(v - reported[s]) > 1}
-        reported.update(changed)
-        told = self.latency_told
-        now_told: set[Connection] = set()
-        texts: dict[bool, tuple[str, bytes]] = {}  # whole report?, (text, framed)
-        for conn, member in list(members.items()):
-            if not isinstance(conn, Connection):
-                continue
+        own = round_trips(members)
+        link = self.link
+        if link is not None and not link.owner:
+            changed, dropped = self.latency_up.changes(own)
+            if changed or dropped or link.latency_resend:
+                link.send_latency(self.latency_up.held)
+            self.n_out += self.latency.tell({**link.room_latency, **own}, link.live_v4())
+            return
+        figures = own if link is None else {**link.remote_latency(), **own}
+        v4 = [
+            conn
+            for conn, member in members.items()
             # never to v1-v3 (their wire has no such message), and only after the Roster
-            if member.version < MOUTH_VERSION or member.roster_seen < 0:
-                continue
-            whole = conn not in told
-            if not (reported if whole else changed):
-                now_told.add(conn)  # nothing new to tell it: it holds what there is
-                continue
-            if not conn.writable():
-                continue  # reading slowly: it gets the whole report at a later pass
-            if whole not in texts:
-                body = reported if whole else changed
-                text = encode_control(Latency(tuple(sorted(body.items()))))
-                texts[whole] = (text, framing.message(text))
-            text, framed = texts[whole]
-            self.n_out += conn.send([text], _framed_as(framed))
-            now_told.add(conn)
-        self.latency_told = now_told
+            if isinstance(conn, Connection)
+            and member.version >= MOUTH_VERSION
+            and member.roster_seen >= 0
+        ]
+        self.n_out += self.latency.tell(figures, v4)
+        if link is not None:
+            link.publish_latency(self.latency.held, self.latency.moved)
 
     def catch_up(self, conn: Connection) -> None:
         """Write what a member that needs a Snapshot (or is new) needs now, if its socket
