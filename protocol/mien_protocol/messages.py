@@ -247,8 +247,9 @@ class ErrorMessage:
 
 @dataclass(frozen=True, slots=True)
 class Latency:
-    """v4, server -> client, at most every 2 s: per slot driven over this server, the
-    driving connection's round trip to the server in milliseconds (smoothed) — all of them
+    """v4, server -> client, at most every 2 s: per driven slot, the driving connection's
+    round trip to its server in milliseconds (smoothed; in a cluster, every node's drivers,
+    each to its own node) — all of them
     in a receiver's first report, then the slots that moved. ``members`` is sorted
     (slot, ms) pairs."""
 
