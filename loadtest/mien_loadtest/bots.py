@@ -353,7 +353,7 @@ class Worker:
                 st["ws_bytes"] += head + n
                 if data and n:
                     # only the payload's first bytes are looked at
-                    k = counts(bytes(buf[pos + head : pos + head + min(n, 64)]))
+                    k = counts(bytes(buf[pos + head : pos + head + min(n, 64)]), n)
                     st["updates"] += k
                     bot.updates += k
                     if k or (mien and buf[pos + head] == 0x01):  # a frame, or a Snapshot

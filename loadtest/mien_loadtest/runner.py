@@ -494,7 +494,9 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
                     w.proc.wait()
 
         stack.callback(kill_all)
-        limit = 60 + 0.05 * total_clients
+        # a burst of N joins moves O(N²) Roster bytes (each newcomer gets the whole room:
+        # ~1 kB an avatar, its asset URLs), announced paced (room.ROSTER_BYTES_PER_S)
+        limit = 60 + 0.15 * total_clients
         for i, bots in enumerate(specs):
             if not bots:
                 continue

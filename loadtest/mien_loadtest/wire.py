@@ -91,8 +91,9 @@ def _varint(data: bytes, pos: int) -> tuple[int, int]:
         shift += 7
 
 
-def mien_counts(payload: bytes) -> int:
-    """Avatar updates in a binary message (0 unless it is a RoomFrame)."""
+def mien_counts(payload: bytes, size: int | None = None) -> int:
+    """Avatar updates in a binary message (0 unless it is a RoomFrame), from its header.
+    (Every ``*_counts`` takes the message's first bytes and its whole ``size``.)"""
     first = payload[0]
     if not first & 0x80:
         return 0
@@ -230,7 +231,7 @@ def naive_update(slot: int, fields: Fields) -> bytes:
     return client_frame(json.dumps(obj, separators=(",", ":")).encode(), text=True)
 
 
-def naive_counts(payload: bytes) -> int:
+def naive_counts(payload: bytes, size: int | None = None) -> int:
     return 1
 
 
@@ -278,7 +279,7 @@ class Ws13State:
         return client_frame(_WS13.pack(slot, 0x7F, *v))
 
 
-def ws13_counts(payload: bytes) -> int:
+def ws13_counts(payload: bytes, size: int | None = None) -> int:
     return 1
 
 
@@ -291,8 +292,10 @@ def ws13_probe(
     return []
 
 
-def batch_counts(payload: bytes) -> int:
-    return len(payload) // 13
+def batch_counts(payload: bytes, size: int | None = None) -> int:
+    """13-byte states, concatenated: the count is in the size, not the first bytes (the
+    bots pass only those; counting them capped every batch at 4)."""
+    return (len(payload) if size is None else size) // 13
 
 
 def batch_probe(
@@ -313,7 +316,7 @@ def batch_probe(
 @dataclass(frozen=True)
 class Target:
     name: str
-    counts: Callable[[bytes], int]
+    counts: Callable[[bytes, int], int]  # (the message's first bytes, its size)
     probe: Callable[[bytes, int, dict[int, list[int]], set[int] | None], list[tuple[int, int]]]
 
 

@@ -38,3 +38,15 @@ def test_probe_counters_read_through_delta_frames_and_snapshots() -> None:
     assert members == {0, 1, 2, 3}
     want = [(k % 2, k) for k in range(1, 600)]
     assert seen == want and seen_v2 == want
+
+
+def test_a_batch_counts_from_its_size_not_its_first_bytes() -> None:
+    """The bots look at a message's first 64 bytes and its size; a batching peer's message
+    of 200 concatenated 13-byte states is 200 updates (counting the 64 bytes gave 4, and
+    the sweep showed the batching peer delivering a twentieth of what it did)."""
+    from mien_loadtest.wire import TARGET
+
+    batch = b"".join(bytes([s % 256, s // 256]) + bytes(11) for s in range(200))
+    counts = TARGET["batching"].counts
+    assert counts(batch[:64], len(batch)) == 200
+    assert TARGET["mien"].counts(b"\x82\x00\x01\x00", 4) == 2
