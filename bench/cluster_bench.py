@@ -53,8 +53,9 @@ from mien_protocol.codec import encode  # noqa: E402
 from mien_protocol.messages import Fields, SnapshotRequest  # noqa: E402
 
 PROBES = 6  # two per node (in the one-node run, all six there)
-# every member connects from 127.0.0.1: lift the per-address cap (64 by default)
-LIMITS = {"max_connections_per_client": "100000"}
+# every member connects from 127.0.0.1: lift the per-address cap (64 by default); and the
+# room cap (255 by default) for the sweep
+LIMITS = {"max_connections_per_client": "100000", "max_members_per_room": "2000"}
 PROBE_SLOTS = 16  # the probes join first, so they hold the lowest slots (checked)
 
 
