@@ -7,7 +7,9 @@ CPU, which is why three workers on two cores finish in about half the time of on
 
 The files in TIMING measure time or rates against a bound (p99 under a flood, frames a
 second, a report every 2 s, a drain's deadline): they are marked ``timing`` and `make
-test` runs them after the parallel part, alone, so two other workers cannot move them."""
+test` runs them after the parallel part, alone, so two other workers cannot move them. A
+single test elsewhere that does the same carries ``@pytest.mark.timing`` itself (the
+browser room's click-to-draw bound, the pinned load test's delivered rates)."""
 
 from __future__ import annotations
 

@@ -97,6 +97,7 @@ def wait_fields(page: Any, avatar_id: str, pred: Any, timeout_s: float = 5.0) ->
         time.sleep(0.02)
 
 
+@pytest.mark.timing  # a latency bound: run alone after the parallel part (tests/conftest.py)
 def test_happy_on_a_shows_on_b_within_a_tick_and_a_frame(
     room_pages: tuple[Any, Any], faces: dict[str, Any], server: Any, tmp_path: Path
 ) -> None:

@@ -26,7 +26,9 @@ def test_two(browser):
 def run(tmp: Path, ci: bool) -> subprocess.CompletedProcess[str]:
     (tmp / "test_needs_browser.py").write_text(TWO_BROWSER_TESTS)
     env = {k: v for k, v in os.environ.items() if k != "CI"}
-    env.update(MIEN_CHROMIUM=NOWHERE, PYTHONPATH=str(HERE))
+    # this folder (its conftest and browser_helpers) and tests/ (serve_process, which
+    # browser_helpers imports; pytest puts it on the path only under this repo's config)
+    env.update(MIEN_CHROMIUM=NOWHERE, PYTHONPATH=os.pathsep.join([str(HERE), str(HERE.parent)]))
     if ci:
         env["CI"] = "true"
     return subprocess.run(

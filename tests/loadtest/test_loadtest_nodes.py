@@ -40,6 +40,7 @@ def mien_serve(data: Path, *extra: str) -> Iterator[tuple[str, int]]:
         child.stop(grace=10.0)
 
 
+@pytest.mark.timing  # delivered rates with the bots on one CPU: run alone (tests/conftest.py)
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="--pin needs two CPUs")
 def test_two_servers_one_room_each_pinned(tmp_path: Path) -> None:
     out = tmp_path / "r.json"
