@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,7 +49,7 @@ SECRET = "cluster-test-secret-of-forty-bytes-0123"
 # what the cluster tests and bench/cluster_bench.py import from here (RedisServer and
 # free_port are redis_process's and serve_process's)
 __all__ = ["SECRET", "Member", "NodeProcess", "RedisServer", "free_port", "in_sync"]
-__all__ += ["report", "spawn_node", "start_nodes", "wait_until"]
+__all__ += ["cluster_of_three", "report", "spawn_node", "start_nodes", "wait_until"]
 
 
 class NodeProcess(ServeProcess):
@@ -83,6 +84,24 @@ def start_nodes(
             n.stop()
         raise
     return nodes
+
+
+@contextlib.contextmanager
+def cluster_of_three(
+    data_dir: Path, workdir: Path, **env: str
+) -> Iterator[tuple[RedisServer, list[NodeProcess]]]:
+    """A redis-server of its own and three nodes "a", "b", "c" on ``data_dir``'s store
+    (a module-scoped fixture's body: test_cluster_traffic, test_cluster_latency)."""
+    redis = RedisServer(free_port(), workdir).start()
+    try:
+        nodes = start_nodes(["a", "b", "c"], data_dir, redis.url, workdir, **env)
+        try:
+            yield redis, nodes
+        finally:
+            for n in nodes:
+                n.stop()
+    finally:
+        redis.stop()
 
 
 @dataclass

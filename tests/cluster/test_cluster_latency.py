@@ -21,10 +21,9 @@ from cluster_helpers import (
     Member,
     NodeProcess,
     RedisServer,
-    free_port,
+    cluster_of_three,
     in_sync,
     report,
-    start_nodes,
     wait_until,
 )
 from test_cluster_faults import owner_of, stop_all
@@ -49,17 +48,8 @@ def cluster(
     rooms: tuple[Path, list[Room]], tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[tuple[RedisServer, list[NodeProcess]]]:
     """Three nodes for the module."""
-    tmp_path = tmp_path_factory.mktemp("cluster-latency-nodes")
-    redis = RedisServer(free_port(), tmp_path).start()
-    try:
-        nodes = start_nodes(["a", "b", "c"], rooms[0], redis.url, tmp_path)
-        try:
-            yield redis, nodes
-        finally:
-            for n in nodes:
-                n.stop()
-    finally:
-        redis.stop()
+    with cluster_of_three(rooms[0], tmp_path_factory.mktemp("cluster-latency-nodes")) as c:
+        yield c
 
 
 class LatencyWatcher(Member):
