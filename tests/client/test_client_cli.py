@@ -4,6 +4,7 @@ book, ``render-recording`` writes a GIF; bad input is one line on stderr and exi
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 from pathlib import Path
@@ -60,8 +61,19 @@ def test_bot_watch_record_render(
         assert main(["render-recording", str(rec), "--out", str(gif), "--fps", "8"]) == 0
         err = capsys.readouterr().err
         assert "100%" in err and "wrote" in err
+        said = re.search(r"wrote \S+: (\d+) frames at 8 fps", err)
+        assert said, err
+        n = int(said.group(1))
+        assert n >= 10, f"a 1.5 s recording at 8 fps gave {n} frames"
         with Image.open(gif) as g:
-            assert g.n_frames >= 10 and g.size == (256, 128)
+            # the GIF writer folds a frame identical to the one before into its
+            # duration, so it is the playing time that must match, not the count
+            assert g.size == (256, 128) and g.n_frames >= 2, "the GIF does not animate"
+            ms = 0
+            for i in range(g.n_frames):
+                g.seek(i)
+                ms += g.info["duration"]
+        assert abs(ms - n * 125) <= 125, f"{n} frames at 8 fps play for {ms} ms"
     finally:
         bots.join(20)
     assert codes == [0]

@@ -81,6 +81,46 @@ def in_view_below(page: Any, msg: Any, anchor: Any) -> None:
     assert 0 <= box["y"] - (a["y"] + a["height"]) < 40, (box, a)
 
 
+def drag_on_photo(page: Any, points: list[tuple[float, float]]) -> None:
+    """Press at ``points[0]`` (photo pixels) on the picker's photo, move through the rest and
+    release. The canvas's box is read once it has stopped moving (the page's late layout,
+    a panel above it filling in, shifted it between the read and the press, and the press
+    took a neighbouring marker) and again before each step."""
+    canvas = page.locator("canvas.photo")
+    canvas.scroll_into_view_if_needed()
+    page.wait_for_load_state("networkidle")
+    last, still = None, 0
+    for _ in range(100):
+        box = canvas.bounding_box()
+        still = still + 1 if box == last else 0
+        if still >= 3:
+            break
+        last = box
+        page.wait_for_timeout(50)
+    width = page.evaluate("document.querySelector('canvas.photo').width")
+
+    def at(p: tuple[float, float]) -> tuple[float, float]:
+        b = canvas.bounding_box()
+        s = b["width"] / width
+        return b["x"] + p[0] * s, b["y"] + p[1] * s
+
+    page.mouse.move(*at(points[0]))
+    page.mouse.down()
+    for p in points[1:]:
+        page.mouse.move(*at(p), steps=3)
+    page.mouse.up()
+
+
+def photo_rgba(page: Any) -> np.ndarray:
+    """The picker canvas's own pixels, (h, w, 4)."""
+    w, h, data = page.evaluate(
+        """() => { const c = document.querySelector('canvas.photo');
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        return [c.width, c.height, Array.from(d)]; }"""
+    )
+    return np.asarray(data, dtype=np.uint8).reshape(h, w, 4)
+
+
 def test_camera_countdown_photo_markers_and_retake(server: Any, browser: Any) -> None:
     link = room_link(server.url, create_room(server.url, "camera"))
     page = open_room_page(browser, link, viewport=(1100, 900))
@@ -111,10 +151,6 @@ def test_camera_countdown_photo_markers_and_retake(server: Any, browser: Any) ->
     page.context.close()
 
 
-# Known flaky (about 1 run in 4 on this 2-core machine): a mouse drag computed from the
-# canvas's box sometimes lands off its marker while the page is still laying out.
-# Rerun, not hidden: a failure that repeats three times still fails.
-@pytest.mark.flaky(reruns=2)
 def test_marker_on_the_ear_is_refused_beside_the_photo(server: Any, browser: Any) -> None:
     photo = portrait_path("astronaut")
     found = httpx.post(
@@ -127,20 +163,12 @@ def test_marker_on_the_ear_is_refused_beside_the_photo(server: Any, browser: Any
         "document.querySelector('.picker .hint').textContent.includes('drag a marker')",
         timeout=30_000,
     )
-    canvas.scroll_into_view_if_needed()
-    page.wait_for_load_state("networkidle")  # the page's late fetches may still move it
-    box = canvas.bounding_box()
-    s = box["width"] / found["width"]
     x, y = found["points"]["pupil_L"]
     # the face's outer edge on the image's right, at the eye's height, just inside the outline
     # (so the marker is on the face, but where an ear would be)
     ipd = abs(found["points"]["pupil_R"][0] - found["points"]["pupil_L"][0])
     ear_x = max(px for px, py in found["outline"] if abs(py - y) < 0.3 * ipd) - 4
-    page.mouse.move(box["x"] + x * s, box["y"] + y * s)
-    page.mouse.down()
-    page.mouse.move(box["x"] + (x + ear_x) / 2 * s, box["y"] + y * s, steps=3)
-    page.mouse.move(box["x"] + ear_x * s, box["y"] + y * s, steps=3)
-    page.mouse.up()
+    drag_on_photo(page, [(x, y), ((x + ear_x) / 2, y), (ear_x, y)])
     page.wait_for_function(
         "document.querySelector('canvas.photo + .field-error')?.textContent.includes('an ear')",
         timeout=30_000,
@@ -197,10 +225,6 @@ def test_bad_files_are_refused_beside_the_file_input(
     page.context.close()
 
 
-# Known flaky (about 1 run in 4 on this 2-core machine): a mouse drag computed from the
-# canvas's box sometimes lands off its marker while the page is still laying out.
-# Rerun, not hidden: a failure that repeats three times still fails.
-@pytest.mark.flaky(reruns=2)
 def test_a_dragged_marker_moves_the_fit(server: Any, browser: Any) -> None:
     from mien_face.mesh import default_mesh
 
@@ -217,19 +241,13 @@ def test_a_dragged_marker_moves_the_fit(server: Any, browser: Any) -> None:
         "document.querySelector('.picker .hint').textContent.includes('drag a marker')",
         timeout=30_000,
     )
-    canvas = page.locator("canvas.photo")
-    canvas.scroll_into_view_if_needed()
-    page.wait_for_load_state("networkidle")  # the page's late fetches may still move it
-    box = canvas.bounding_box()
-    s = box["width"] / auto["width"]
     x, y = auto["points"]["mouth_corner_L"]
-    page.mouse.move(box["x"] + x * s, box["y"] + y * s)
-    page.mouse.down()
-    page.mouse.move(box["x"] + (x + 5) * s, box["y"] + y * s, steps=3)
-    page.mouse.move(box["x"] + (x + 10) * s, box["y"] + y * s, steps=3)
-    page.mouse.up()
+    drag_on_photo(page, [(x, y), (x + 5, y), (x + 10, y)])
     err = page.locator("canvas.photo + .field-error")
     assert err.count() == 0, f"a plausible correction, refused: {err.all_inner_texts()}"
+    blue = marker_centres(photo_rgba(page), (80, 200, 255))
+    near = np.hypot(blue[:, 0] - (x + 10), blue[:, 1] - y) < 3
+    assert near.any(), "the picker shows no marker where the mouth corner was dragged to"
     page.fill("#face-name", "Moved")
     page.click("#make-face")
     (member,) = wait_members(page, 1, timeout_s=60)
@@ -267,12 +285,7 @@ def test_markers_appear_on_the_hand_marked_features(server: Any, browser: Any, n
         "document.querySelector('.picker .hint').textContent.includes('drag a marker')",
         timeout=30_000,
     )
-    w, h, data = page.evaluate(
-        """() => { const c = document.querySelector('canvas.photo');
-        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
-        return [c.width, c.height, Array.from(d)]; }"""
-    )
-    rgba = np.asarray(data, dtype=np.uint8).reshape(h, w, 4)
+    rgba = photo_rgba(page)
     x1, y1, x2, y2 = pupils
     ipd = float(np.hypot(x2 - x1, y2 - y1))
     yellow = marker_centres(rgba, (255, 220, 0))
