@@ -85,6 +85,9 @@ class ServeProcess:
     log: Path
     ready_path: str = "/healthz"  # what wait_ready polls for a 200
     stop_signal: int = signal.SIGTERM  # what stop() sends first (SIGTERM drains)
+    # how to start it again on another port (set when spawn chose the port: another
+    # worker's server can take a free port between free_port() and the child's bind)
+    respawn: Callable[[int], subprocess.Popen[bytes]] | None = None
 
     @classmethod
     def spawn(
@@ -106,18 +109,23 @@ class ServeProcess:
         this process's) and then ``settings`` as MIEN_* variables (``settings_env``); its
         output replaces ``log`` (``append``: goes on after what is there, for a restart);
         ``args`` follow ``--data DIR`` on its command line."""
+        chosen = port is None
         port = port or free_port()
         child_env = dict(os.environ if env is None else env)
         child_env.update(settings_env(settings or {}))
-        with log.open("ab" if append else "wb") as out:  # the child holds its own copy
-            proc = subprocess.Popen(
-                [*SERVE, "--port", str(port), "--data", str(data_dir), *args],
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                env=child_env,
-                preexec_fn=preexec_fn,  # test_http_guard: setrlimit, nothing more
-            )
-        return cls(name, data_dir, port, proc, log, ready_path, stop_signal)
+
+        def start(port: int, mode: str = "ab" if append else "wb") -> subprocess.Popen[bytes]:
+            with log.open(mode) as out:  # the child holds its own copy
+                return subprocess.Popen(
+                    [*SERVE, "--port", str(port), "--data", str(data_dir), *args],
+                    stdout=out,
+                    stderr=subprocess.STDOUT,
+                    env=child_env,
+                    preexec_fn=preexec_fn,  # test_http_guard: setrlimit, nothing more
+                )
+
+        respawn = (lambda port: start(port, "ab")) if chosen else None
+        return cls(name, data_dir, port, start(port), log, ready_path, stop_signal, respawn)
 
     @property
     def http(self) -> str:
@@ -151,8 +159,15 @@ class ServeProcess:
         """Until ``ready_path`` answers 200; RuntimeError, with the log's tail, if the
         process exits first or ``timeout`` passes."""
         deadline = time.monotonic() + timeout
+        tries = 3
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
+                busy = self.proc.returncode == 2 and "is busy" in self.text(600)
+                if busy and self.respawn is not None and tries > 0:
+                    tries -= 1
+                    self.port = free_port()
+                    self.proc = self.respawn(self.port)
+                    continue
                 raise RuntimeError(f"{self.name} exited {self.proc.returncode}: {self.text()}")
             with contextlib.suppress(httpx.HTTPError):
                 if httpx.get(self.http + self.ready_path, timeout=1.0).status_code == 200:

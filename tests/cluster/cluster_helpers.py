@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import sys
 import time
 from collections.abc import Iterator
@@ -62,11 +63,14 @@ class NodeProcess(ServeProcess):
         return self.ws_url
 
 
+_spawned = itertools.count(1)
+
+
 def spawn_node(name: str, data_dir: Path, redis_url: str, logdir: Path, **env: str) -> NodeProcess:
-    port = free_port()
     settings = {"secret": SECRET, "redis_url": redis_url, "node_name": name, **env}
-    log = logdir / f"node-{name}-{port}.log"
-    return NodeProcess.spawn(data_dir, log, name=name, port=port, settings=settings)
+    log = logdir / f"node-{name}-{next(_spawned)}.log"
+    # the port is spawn's choice, so wait_ready can move it if another server takes it first
+    return NodeProcess.spawn(data_dir, log, name=name, settings=settings)
 
 
 def start_nodes(
