@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 from .codec import PROTOCOL_VERSION, Kind, decode, write_frame_head, write_joins, write_presence
 from .errors import LocalProtocolError, RemoteProtocolError
-from .fields import CODEC, DELTA, EXPR_COUNTED, EXPR_FORM, MASK_ESCAPE
+from .fields import CODEC, DELTA, EXPR_COUNTED, EXPR_FORM, FIELDS_VERSION, MASK_ESCAPE
 from .messages import DEFAULT_FIELDS, LATEST_VERSION, Fields, Join, StateUpdate, max_slots
 from .sequence import SEQ_MODULUS
 from .wire import (
@@ -229,7 +229,7 @@ def join_for(p: Parts, version: int) -> bytes | None:
     """The block of full state ``p`` as protocol ``version`` carries it (without the
     fields it lacks; None when nothing is left): ``for_version(join(p), version)``
     without joining and parsing twice."""
-    if version < LATEST_VERSION:
+    if version < FIELDS_VERSION:
         p = [x if since <= version else None for x, since in zip(p, _SINCE, strict=True)]
         if all(x is None for x in p):
             return None
@@ -329,7 +329,7 @@ def _check_seq(epoch: int, seq: int) -> None:
 def _visible(entries: Sequence[tuple[int, bytes]], version: int) -> Sequence[tuple[int, bytes]]:
     """``entries`` as members of ``version`` see them (``for_version``; entries left
     empty dropped). Only a block with an escaped mask can change, so most frames pass."""
-    if version >= LATEST_VERSION or all(b[0] != MASK_ESCAPE for _, b in entries):
+    if version >= FIELDS_VERSION or all(b[0] != MASK_ESCAPE for _, b in entries):
         return entries
     out = []
     for s, b in entries:

@@ -59,8 +59,9 @@ __all__ = [
     "room_frame_update_count",
 ]
 
-#: Versions a server speaks; the Hello picks one for the connection (SPEC.md 1).
-SUPPORTED_VERSIONS = (1, 2, 3, 4)
+#: Versions a server speaks; the Hello picks one for the connection (SPEC.md 1). v5's
+#: binary messages are v4's (it changes the Roster's members only).
+SUPPORTED_VERSIONS = (1, 2, 3, 4, 5)
 
 
 class Kind(IntEnum):

@@ -2,7 +2,8 @@
 ``encode_control(msg) -> str`` and ``decode_control(text) -> msg`` for Hello, Roster,
 RosterUpdate (v3), Latency (v4) and ErrorMessage. Decoding checks the shape strictly, names the
 offending field in its ``RemoteProtocolError``, and ignores unknown keys so later
-versions can add some."""
+versions can add some. A Roster or RosterUpdate of version 5 or later names each member's
+asset manifest (``"manifest": "/assets/<sha256>"``) instead of carrying its assets."""
 
 from __future__ import annotations
 
@@ -11,7 +12,9 @@ from typing import Any
 
 from . import safejson
 from .errors import CloseCode, LocalProtocolError, RemoteProtocolError
+from .manifest import is_asset_url, manifest_url
 from .messages import (
+    MANIFEST_VERSION,
     MAX_AVATAR_ID_LENGTH,
     MAX_SLOTS,
     MAX_SLOTS_V2,
@@ -56,7 +59,7 @@ def encode_control(msg: ControlMessage) -> str:
             "type": "roster",
             "version": msg.version,
             "room": msg.room,
-            "members": _members_json(msg.members),
+            "members": _members_json(msg.members, msg.version),
             "driven": list(msg.driven),
             "expression_library": msg.expression_library,
         }
@@ -65,7 +68,7 @@ def encode_control(msg: ControlMessage) -> str:
             "type": "roster_update",
             "version": msg.version,
             "room": msg.room,
-            "members": _members_json(msg.members),
+            "members": _members_json(msg.members, msg.version),
             "left": list(msg.left),
             "expression_library": msg.expression_library,
         }
@@ -83,7 +86,16 @@ def encode_control(msg: ControlMessage) -> str:
     return text
 
 
-def _members_json(members: tuple[Member, ...]) -> list[dict[str, Any]]:
+def _members_json(members: tuple[Member, ...], version: int) -> list[dict[str, Any]]:
+    if version >= MANIFEST_VERSION:  # v5: the manifest's URL, not the whole asset map
+        return [
+            {
+                "slot": m.slot,
+                "avatar_id": m.avatar_id,
+                "manifest": m.manifest or manifest_url(m.assets),
+            }
+            for m in members
+        ]
     return [{"slot": m.slot, "avatar_id": m.avatar_id, "assets": dict(m.assets)} for m in members]
 
 
@@ -183,12 +195,25 @@ def _hello(o: _Obj) -> Hello:
 def _members(o: _Obj, where: str) -> tuple[Member, ...]:
     members = []
     seen: set[int] = set()
+    # the version is checked after the members (as before v5); here it only says which
+    # form a member takes
+    version = o.obj.get("version")
+    manifests = type(version) is int and version >= MANIFEST_VERSION
     for i, item in enumerate(o.array("members", MAX_SLOTS_V2)):
         m = _Obj(item, f"{where}.members[{i}]")
         slot = m.integer("slot", 0, MAX_SLOTS_V2 - 1)
         if slot in seen:
             raise RemoteProtocolError(f"{where}.members[{i}]: slot {slot} listed twice")
         seen.add(slot)
+        if manifests:
+            url = m.get("manifest")
+            if not is_asset_url(url):
+                raise RemoteProtocolError(
+                    f"{where}.members[{i}]: field 'manifest' must be an /assets/<sha256> URL "
+                    "(64 lower-case hex digits)"
+                )
+            members.append(Member(slot, m.avatar_id("avatar_id"), (), url))
+            continue
         assets = m.get("assets")
         if not isinstance(assets, dict) or not all(
             isinstance(k, str) and isinstance(v, str) and len(v) <= MAX_STRING_LENGTH

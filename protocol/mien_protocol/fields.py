@@ -122,6 +122,9 @@ FIELDS: tuple[FieldSpec, ...] = (
 # fmt: on
 
 NAMES: tuple[str, ...] = tuple(s.name for s in FIELDS)
+#: The newest protocol version that added a field (4: the mouth). Every later version
+#: carries exactly these fields, so only versions below it leave any out.
+FIELDS_VERSION = max(s.version for s in FIELDS)
 
 
 def spec(name: str, table: Sequence[FieldSpec] = FIELDS) -> FieldSpec:

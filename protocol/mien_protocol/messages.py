@@ -23,8 +23,11 @@ MAX_SLOTS_V2 = 4096
 DELTA_VERSION = 3
 #: The protocol version that adds the mouth field and escaped field masks (SPEC.md 4.1).
 MOUTH_VERSION = 4
+#: The protocol version whose Roster members name an asset manifest instead of carrying
+#: their asset map (SPEC.md 6); its binary messages are v4's.
+MANIFEST_VERSION = 5
 #: The newest version, the one clients speak by default.
-LATEST_VERSION = PROTOCOL_VERSION = 4
+LATEST_VERSION = PROTOCOL_VERSION = 5
 
 
 def max_slots(version: int) -> int:
@@ -205,11 +208,17 @@ class Hello:
 @dataclass(frozen=True, slots=True)
 class Member:
     """In a Roster: who holds a slot, and the content-addressed URLs of its assets
-    (``assets`` is sorted (name, url) pairs, e.g. ("texture", "/assets/sha256-...") )."""
+    (``assets`` is sorted (name, url) pairs, e.g. ("texture.png", "/assets/<sha256>")).
+
+    v5 carries ``manifest`` on the wire instead of ``assets``: the URL of the asset map's
+    manifest (``mien_protocol.manifest``). A decoded v5 member has ``assets`` empty until
+    a client fills it in from the fetched manifest; encoding a v5 message writes
+    ``manifest``, or the URL that ``assets`` give when it is empty."""
 
     slot: int
     avatar_id: str
     assets: tuple[tuple[str, str], ...] = ()
+    manifest: str = ""
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,11 +10,10 @@ from operator import attrgetter
 from typing import Any, TypeVar, cast
 
 from .errors import LocalProtocolError
-from .fields import CODEC, NAMES, code_of, spec
+from .fields import CODEC, FIELDS_VERSION, NAMES, code_of, spec
 from .fields import DeltaMismatch as DeltaMismatch  # re-exported: its home is the table
 from .messages import (
     DEFAULT_FIELDS,
-    LATEST_VERSION,
     MAX_EXPRESSION_ID,
     PROTOCOL_VERSION,
     AvatarEntry,
@@ -88,7 +87,7 @@ def quantise_fields(f: Fields, version: int = PROTOCOL_VERSION) -> Fields:
     """``f`` as a receiver of protocol ``version`` will see it: every value rounded to
     what the wire can carry, fields newer than the version left out."""
     vals = CODEC.quantise(field_values(f))
-    if version < LATEST_VERSION:
+    if version < FIELDS_VERSION:
         for i, s in enumerate(CODEC.table):
             if s.version > version:
                 vals[i] = None
@@ -149,7 +148,7 @@ def delta_of(base: Fields, new: Fields) -> Delta | None:
 
 def _quantise_entry(fields: Fields | Delta, version: int) -> Fields | Delta:
     if isinstance(fields, Delta):
-        if version < LATEST_VERSION:
+        if version < FIELDS_VERSION:
             vals = list(field_values(fields))
             for i, s in enumerate(CODEC.table):
                 if s.version > version:

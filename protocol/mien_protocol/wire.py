@@ -14,7 +14,7 @@ from itertools import pairwise
 from typing import Any
 
 from .errors import LocalProtocolError, RemoteProtocolError
-from .fields import CODEC, MASK_ESCAPE, MASK_ESCAPE_VERSION, spec
+from .fields import CODEC, FIELDS_VERSION, MASK_ESCAPE, MASK_ESCAPE_VERSION, spec
 from .fields import DELTA as DELTA  # re-exported: the mask bits live in the field table
 from .fields import EXPR_COUNTED as EXPR_COUNTED
 from .fields import EXPR_FORM as EXPR_FORM
@@ -237,7 +237,7 @@ def encode_fields(f: Fields, version: int = LATEST_VERSION) -> tuple[int, bytes]
     ``version`` carries it: a field newer than the version is not on its wire (a v3
     receiver never sees the mouth), so it is left out; the mask may come out 0."""
     values = field_values(f)
-    if version < LATEST_VERSION:
+    if version < FIELDS_VERSION:
         values = _known(values, version)
     return CODEC.encode(values, expression_codes)
 

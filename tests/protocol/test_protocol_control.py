@@ -21,7 +21,7 @@ from mien_protocol.messages import (
 )
 
 ROSTER = Roster(
-    version=PROTOCOL_VERSION,
+    version=4,  # v1-v4 carry each member's assets; v5's manifests: test_protocol_manifest.py
     room="lobby",
     members=(
         Member(

@@ -35,8 +35,9 @@ INVALID = vector_checks.load("codec_v4_invalid.json", V)
 _ids = vector_checks.ids
 
 
-def test_version_4_is_spoken_by_default_and_1_to_3_still_are() -> None:
-    assert PROTOCOL_VERSION == V and SUPPORTED_VERSIONS == (1, 2, 3, 4)
+def test_version_4_is_still_spoken_beside_1_to_3() -> None:
+    # v5 (the default since) changes only the Roster's members: test_protocol_manifest.py
+    assert PROTOCOL_VERSION > V and SUPPORTED_VERSIONS[:4] == (1, 2, 3, 4)
 
 
 @pytest.mark.parametrize("vector", VALID, ids=_ids(VALID))
