@@ -103,6 +103,7 @@ def _write_private(path: Path, doc: dict[str, Any]) -> None:
 async def seed(settings: Settings, *, log: Callable[[str], None] = print) -> Demo:
     """Make the demo room and avatars that are missing; returns what exists now."""
     settings = resolve_secret(settings)
+    secret = settings.secret or ""  # resolve_secret set it
     state_path = settings.data_dir / "demo.json"
     state: dict[str, Any] = json.loads(state_path.read_text()) if state_path.exists() else {}
     known: dict[str, dict[str, str]] = dict(state.get("avatars", {}))
@@ -124,6 +125,8 @@ async def seed(settings: Settings, *, log: Callable[[str], None] = print) -> Dem
                 uvset=fitted.uvset,
                 meta=fitted.meta,
                 texture_size=fitted.texture_size,
+                # bound to the avatar's id, as the REST API mints them
+                mint_token=lambda avatar_id: auth.owner_token(secret, avatar_id),
             )
             known[name] = {"id": rec.id, "owner_token": token}
             log(f"demo: made avatar {name} ({rec.id})")

@@ -14,6 +14,8 @@ from urllib.parse import parse_qs, urlparse
 
 import httpx
 
+from mien_server import auth
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -60,6 +62,11 @@ def test_demo_seeds_serves_and_is_idempotent(tmp_path: Path) -> None:
         proc.wait(15)
 
     state = json.loads((data / "demo.json").read_text())
+    # owner tokens as the REST API mints them: bound to their avatar's id by the secret
+    secret = (data / "secret").read_text().strip()
+    for a in state["avatars"].values():
+        assert auth.owner_token_bound(secret, a["id"], a["owner_token"]), a
+        assert not auth.owner_token_bound(secret, a["id"] + "x", a["owner_token"])
     again = subprocess.run(
         [sys.executable, "-m", "mien_server.demo", "--data", str(data), "--seed-only"],
         capture_output=True,
