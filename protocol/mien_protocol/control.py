@@ -198,7 +198,7 @@ def _members(o: _Obj, where: str) -> tuple[Member, ...]:
     # the version is checked after the members (as before v5); here it only says which
     # form a member takes
     version = o.obj.get("version")
-    manifests = type(version) is int and version >= MANIFEST_VERSION
+    manifests = type(version) is int and MANIFEST_VERSION <= version <= 0xFFFF
     for i, item in enumerate(o.array("members", MAX_SLOTS_V2)):
         m = _Obj(item, f"{where}.members[{i}]")
         slot = m.integer("slot", 0, MAX_SLOTS_V2 - 1)

@@ -131,7 +131,7 @@ class Runtime(Protocol):
     """What this module needs of realtime's RoomRuntime (it imports nothing above it)."""
 
     room: Room
-    rt: Any  # the Realtime: count_close(code), drop_if_empty(runtime)
+    rt: Any  # the Realtime: count_close(code), drop_if_empty(runtime), manifests
     tick: float
     gap: float
     first_change: float | None
@@ -1078,6 +1078,8 @@ class ClusterRoom:
             return
         self.remotes[key] = self.loop.time()
         self.ctl.setdefault("seated", {})[key.mid] = {room.seats[s].avatar_id: s for s in slots}
+        for avatar_id, assets in avatars:  # our Rosters name their manifests (v5)
+            rr.rt.manifests.ensure_soon(avatar_id, dict(assets))
         for old in displaced:
             if isinstance(old, Connection):
                 self.rt_close(old, CloseCode.POLICY_VIOLATION, TAKEN_OVER)

@@ -47,6 +47,13 @@ class Directory(Protocol):
 
     async def avatar(self, avatar_id: str) -> AvatarInfo | None: ...
 
+    async def put_manifest(self, avatar_id: str, assets: dict[str, str]) -> str | None:
+        """Make sure the v5 manifest of the avatar's ``assets`` is stored and served at
+        its URL (``mien_protocol.manifest.manifest_url(assets)``, which it returns;
+        None when there is nothing to store). Idempotent: every node that seats the
+        avatar may ask."""
+        ...
+
     async def token_refusal(self, room_id: str, jti: str, issued_at: float) -> str | None:
         """Why the token (room, jti, iat) is revoked, or None when it is not."""
         ...

@@ -41,6 +41,7 @@ from mien_protocol.blocks import parse_state_update
 from mien_protocol.codec import SUPPORTED_VERSIONS, decode, decode_control, encode, encode_control
 from mien_protocol.control import MAX_CONTROL_SIZE, MAX_LATENCY_MS
 from mien_protocol.errors import CloseCode, ProtocolError
+from mien_protocol.manifest import manifest_url
 from mien_protocol.messages import (
     DELTA_VERSION,
     MOUTH_VERSION,
@@ -215,6 +216,56 @@ class FrameCache:
             del others[0]
         others.append((payload, framed))
         return framed
+
+
+class Manifests:
+    """The v5 asset manifests this node made sure are stored (``Directory.put_manifest``):
+    a Roster names an avatar's manifest URL, which must serve from whichever node a member
+    asks. The store writes one whenever an avatar's files are set; this covers avatars
+    stored before v5 and assets that reach this node from another (cluster), once per
+    (avatar, manifest) per node, then from memory."""
+
+    #: Forget what was seen past this many (a re-check is one read).
+    LIMIT = 1 << 16
+
+    def __init__(self, directory: Directory) -> None:
+        self.directory = directory
+        self.known: set[tuple[str, str]] = set()  # (avatar id, manifest URL)
+        self._pending: dict[tuple[str, str], asyncio.Task[None]] = {}
+
+    async def ensure(self, avatar_id: str, assets: dict[str, str]) -> None:
+        task = self._task(avatar_id, assets)
+        if task is not None:
+            await asyncio.shield(task)  # a handshake given up on leaves the write going
+
+    def ensure_soon(self, avatar_id: str, assets: dict[str, str]) -> None:
+        """``ensure`` in the background (where a node learns of assets it did not store)."""
+        self._task(avatar_id, assets)
+
+    def _task(self, avatar_id: str, assets: dict[str, str]) -> asyncio.Task[None] | None:
+        key = (avatar_id, manifest_url(assets))
+        if key in self.known:
+            return None
+        task = self._pending.get(key)
+        if task is None:
+            task = asyncio.get_running_loop().create_task(self._put(key, assets))
+            self._pending[key] = task
+            task.add_done_callback(lambda _t: self._pending.pop(key, None))
+        return task
+
+    def close(self) -> None:
+        for task in list(self._pending.values()):
+            task.cancel()
+
+    async def _put(self, key: tuple[str, str], assets: dict[str, str]) -> None:
+        try:
+            await self.directory.put_manifest(key[0], assets)
+        except Exception as e:  # the store may be briefly unreachable: asked again later
+            log.warning("manifest of avatar %s not stored: %s", key[0][:64], e)
+            return
+        if len(self.known) >= self.LIMIT:
+            self.known.clear()
+        self.known.add(key)
 
 
 class RoomRuntime:
@@ -432,6 +483,7 @@ class RoomRuntime:
                 self.n_coalesced += 1
         elif isinstance(event, AvatarJoined):
             room.seat_remote(event.avatar_id, event.assets)
+            self.rt.manifests.ensure_soon(event.avatar_id, dict(event.assets))
         elif isinstance(event, AvatarLeft):
             room.unseat_remote(event.avatar_id)
         self.changed()
@@ -547,6 +599,7 @@ class Realtime:
             raise ValueError("Realtime needs the token secret (secret=... or settings.secret)")
         self.settings = settings
         self.directory = directory
+        self.manifests = Manifests(directory)
         self.secret = key
         self.tokens = Tokens(
             secret=key,
@@ -621,6 +674,7 @@ class Realtime:
         for rr in list(self.rooms.values()):
             rr.close()
         self.rooms.clear()
+        self.manifests.close()
 
     def metrics_text(self) -> bytes:
         self.metrics.connections.set(len(self.connections))
@@ -732,6 +786,8 @@ class Realtime:
                 if a is None:
                     raise Refusal(CloseCode.UNKNOWN_AVATAR, f"unknown avatar {avatar_id[:64]}")
                 avatars.append(a)
+                # stored before the Roster that names it goes out (v5 members fetch it)
+                await self.manifests.ensure(a.id, a.assets)
             why = await self.directory.token_refusal(info.id, claims.jti, claims.issued_at)
             if why is not None:
                 raise Refusal(CloseCode.BAD_TOKEN, why)
@@ -813,6 +869,8 @@ class Realtime:
         told."""
         told = 0
         pairs = tuple(sorted(assets.items()))
+        if any(avatar_id in rr.room.by_avatar for rr in self.rooms.values()):
+            self.manifests.ensure_soon(avatar_id, assets)
         for rr in list(self.rooms.values()):
             if rr.link is not None:  # what re-registers its member under a new owner
                 rr.link.reassets(avatar_id, pairs)

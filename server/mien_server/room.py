@@ -29,6 +29,9 @@ Invariants:
 - A member speaking protocol v1 keeps the room within v1's slots (0..126, the slots whose
   bytes v1 and v2 share), so one encoding serves every v1 and v2 member; v3 members get
   a second one (the same frame with delta entries), made only while such a member is in.
+- Rosters are encoded once per protocol version (the driven slots spliced in per member):
+  v1-v4 list each member's assets, v5 its manifest URL (``Seat.manifest``, a function of
+  the assets); a publication's RosterUpdate likewise once for v3/v4 and once for v5.
 """
 
 from __future__ import annotations
@@ -40,8 +43,10 @@ from enum import Enum
 from mien_protocol import blocks
 from mien_protocol.codec import PROTOCOL_VERSION, encode_control
 from mien_protocol.fields import MASK_ESCAPE
+from mien_protocol.manifest import manifest_url
 from mien_protocol.messages import (
     DELTA_VERSION,
+    MANIFEST_VERSION,
     MAX_SLOTS_V2,
     MOUTH_VERSION,
     Fields,
@@ -63,11 +68,21 @@ ROSTER_BYTES_PER_S = 16e6
 
 @dataclass(frozen=True, slots=True)
 class Seat:
-    """An avatar in a slot, with its content-addressed asset URLs for the Roster."""
+    """An avatar in a slot, with its content-addressed asset URLs for the Roster and (v5)
+    the URL of their manifest (``new_seat`` fills it in)."""
 
     slot: int
     avatar_id: str
     assets: tuple[tuple[str, str], ...] = ()
+    manifest: str = ""
+
+    def member(self) -> Member:
+        return Member(self.slot, self.avatar_id, self.assets, self.manifest)
+
+
+def new_seat(slot: int, avatar_id: str, assets: tuple[tuple[str, str], ...]) -> Seat:
+    """``avatar_id`` in ``slot`` with ``assets`` and their manifest's URL."""
+    return Seat(slot, avatar_id, assets, manifest_url(assets))
 
 
 class Phase(Enum):
@@ -167,12 +182,14 @@ class Room:
         self.behind = 0  # members whose phase needs a Snapshot (kept by ``move``)
         self.v1_members = 0  # members speaking v1 (kept by ``join``/``leave``)
         self.v3_members = 0  # members that take delta frames (likewise)
+        self.v5_members = 0  # members whose Rosters name manifests (likewise)
         self._snapshots: dict[bool, bytes] = {}  # v4 or not -> the Snapshot as of seq
         self._roster_base: dict[int, str] = {}  # protocol version -> roster, driven = []
         self._roster_bytes = 0  # size of the last Roster built
         # v3: the RosterUpdate of the last publication, for members holding a Roster at
-        # least as new as the publication before it: (that version, JSON text)
-        self._update: tuple[int, str] | None = None
+        # least as new as the publication before it: (that version, JSON text for v3/v4
+        # members, for v5 members; "" when no such member was in)
+        self._update: tuple[int, str, str] | None = None
         self._reassets: set[int] = set()  # seated slots whose avatar's files changed
 
     # -- membership ----------------------------------------------------------------------
@@ -238,6 +255,7 @@ class Room:
         self.behind += 1
         self.v1_members += v1
         self.v3_members += version >= DELTA_VERSION
+        self.v5_members += version >= MANIFEST_VERSION
         displaced: list[Hashable] = []
         free.reverse()
         for avatar_id, assets in wanted:
@@ -254,7 +272,7 @@ class Room:
                     if was.phase is not Phase.CLOSING:  # the shell closes it: no more frames
                         self.move(was, Phase.CLOSING)
                         displaced.append(old)
-            self.seats[slot] = Seat(slot, avatar_id, assets)
+            self.seats[slot] = new_seat(slot, avatar_id, assets)
             self.driver[slot] = key
             member.driven.add(slot)
         self._roster_changed()
@@ -269,6 +287,7 @@ class Room:
             self.move(member, Phase.CLOSING)
         self.v1_members -= member.version < 2
         self.v3_members -= member.version >= DELTA_VERSION
+        self.v5_members -= member.version >= MANIFEST_VERSION
         for slot in member.driven:
             self._unseat(slot)
         if member.driven:
@@ -296,7 +315,7 @@ class Room:
             slot = free[0]
             self.by_avatar[avatar_id] = slot
             self._joined.add(slot)
-        self.seats[slot] = Seat(slot, avatar_id, assets)
+        self.seats[slot] = new_seat(slot, avatar_id, assets)
         self._roster_changed()
         return slot
 
@@ -322,7 +341,7 @@ class Room:
         seat = None if slot is None else self.seats.get(slot)
         if slot is None or seat is None or seat.assets == assets:
             return False
-        self.seats[slot] = Seat(slot, avatar_id, assets)
+        self.seats[slot] = new_seat(slot, avatar_id, assets)
         self._reassets.add(slot)
         self._roster_changed()
         return True
@@ -364,8 +383,16 @@ class Room:
         return blocks.DEFAULT_BLOCK if state is None else blocks.join(state)
 
     def has_work(self) -> bool:
-        """Anything for the next frame: changes to send, or members waiting to catch up."""
-        return bool(self.pending or self._joined or self._left or self.behind)
+        """Anything for the next frame: changes to send, members waiting to catch up, or
+        a Roster change not yet published (a changed avatar's new asset URLs wait for
+        ``presence_due`` as joins do, even in a room where no one drives anything)."""
+        return bool(
+            self.pending
+            or self._joined
+            or self._left
+            or self.behind
+            or self.roster_version != self._published
+        )
 
     def presence_due(self, now: float | None) -> bool:
         """Whether a frame flushed at ``now`` would publish a new Roster and presence."""
@@ -399,17 +426,23 @@ class Room:
             changed = sorted(s for s in self._reassets if s in self.seats and s not in self._joined)
             self._reassets.clear()
             if self.v3_members:  # only they take updates; the others get whole Rosters
-                update = RosterUpdate(
-                    DELTA_VERSION,
-                    self.id,
-                    tuple(
-                        Member(s, self.seats[s].avatar_id, self.seats[s].assets)
-                        for s in sorted([*(j.slot for j in joins), *changed])
-                    ),
-                    tuple(leaves),
-                    self.library_version,
+                members = tuple(
+                    self.seats[s].member() for s in sorted([*(j.slot for j in joins), *changed])
                 )
-                self._update = (before, encode_control(update))
+
+                def text(version: int, n: int) -> str:  # "" when no member would take it
+                    if not n:
+                        return ""
+                    msg = RosterUpdate(
+                        version, self.id, members, tuple(leaves), self.library_version
+                    )
+                    return encode_control(msg)
+
+                self._update = (
+                    before,
+                    text(DELTA_VERSION, self.v3_members - self.v5_members),  # v3 and v4
+                    text(MANIFEST_VERSION, self.v5_members),
+                )
             ready = sorted(pending.items())
             pending.clear()
             for s in leaves:
@@ -503,9 +536,7 @@ class Room:
         """``roster``: one encoding per roster version, the member's driven slots spliced in."""
         base = self._roster_base.get(member.version)
         if base is None:
-            members = tuple(
-                Member(s.slot, s.avatar_id, s.assets) for _, s in sorted(self.seats.items())
-            )
+            members = tuple(s.member() for _, s in sorted(self.seats.items()))
             msg = Roster(member.version, self.id, members, (), self.library_version)
             base = self._roster_base[member.version] = encode_control(msg)
             self._roster_bytes = len(base)
@@ -566,13 +597,16 @@ class Room:
         out: list[Payload] = []
         if member.roster_seen < self._published or member.roster_seen < 0:
             update = self._update
+            text = ""
             if (
                 member.version >= DELTA_VERSION
                 and update is not None
                 and 0 <= update[0] <= member.roster_seen
             ):
+                text = update[2] if member.version >= MANIFEST_VERSION else update[1]
+            if text:
                 member.roster_seen = self._published
-                out.append(update[1])  # it holds the Roster this update follows
+                out.append(text)  # it holds the Roster this update follows
             else:
                 member.roster_seen = self.roster_version
                 out.append(self.roster_for(member))

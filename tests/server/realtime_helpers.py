@@ -25,6 +25,7 @@ from fastapi import FastAPI, Response
 from websockets.asyncio.client import ClientConnection, connect
 
 from mien_protocol.codec import PROTOCOL_VERSION, decode, decode_control, encode_control
+from mien_protocol.manifest import manifest_url
 from mien_protocol.messages import (
     DEFAULT_FIELDS,
     AvatarEntry,
@@ -53,6 +54,7 @@ class MemoryDirectory:
     avatars: dict[str, AvatarInfo] = field(default_factory=dict)
     delay_s: float = 0.0
     revocations: list[Revocation] = field(default_factory=list)
+    manifests: dict[str, dict[str, str]] = field(default_factory=dict)  # URL -> assets put
 
     async def room(self, room_id: str) -> RoomInfo | None:
         if self.delay_s:
@@ -61,6 +63,11 @@ class MemoryDirectory:
 
     async def avatar(self, avatar_id: str) -> AvatarInfo | None:
         return self.avatars.get(avatar_id)
+
+    async def put_manifest(self, avatar_id: str, assets: dict[str, str]) -> str | None:
+        url = manifest_url(assets)
+        self.manifests[url] = dict(assets)
+        return url
 
     async def token_refusal(self, room_id: str, jti: str, issued_at: float) -> str | None:
         hit = any(r.refuses(room_id, jti, issued_at) for r in self.revocations)

@@ -11,6 +11,7 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 
 from mien_protocol.codec import decode_control, encode, encode_control
 from mien_protocol.errors import CloseCode
+from mien_protocol.manifest import manifest_url
 from mien_protocol.messages import (
     Fields,
     Hello,
@@ -49,7 +50,10 @@ async def test_join_gets_roster_and_snapshot_without_deflate() -> None:
         r = alice.roster
         assert r.room == "r0" and r.expression_library == "sha256-lib1"
         assert [(m.slot, m.avatar_id) for m in r.members] == [(0, "a0")]
-        assert dict(r.members[0].assets) == d.avatars["a0"].assets
+        # v5 (the default): the member names its assets' manifest, which the node stored
+        # before the Roster went out (v1-v4 carry the assets: test_ws_manifest.py)
+        assert r.members[0].manifest == manifest_url(d.avatars["a0"].assets)
+        assert d.manifests[r.members[0].manifest] == d.avatars["a0"].assets
         assert r.driven == (0,)
         # a's own join travels in the next frame; its Snapshot predates it
         assert alice.snapshot.members == ()

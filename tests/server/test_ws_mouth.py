@@ -25,7 +25,8 @@ async def _updates(c: Client) -> RoomFrame:
 
 async def test_the_mouth_reaches_v4_members_only() -> None:
     async with serve(settings(), directory()) as srv:
-        alice = await join(srv.url, token(avatars=("a0",)))  # v4, the default
+        ta = token(avatars=("a0",))
+        alice = await join(srv.url, ta, hello=Hello(4, ta))  # v4 (v5, the default, too)
         tok = token()
         old = await join(srv.url, tok, hello=Hello(3, tok))
         assert old.roster.version == 3 and alice.roster.version == 4

@@ -34,6 +34,7 @@ from sqlalchemy.ext.asyncio import (
 
 from mien_face.expressions import MAX_EXPRESSIONS, ExpressionLibrary, default_library
 from mien_protocol import safejson
+from mien_protocol.manifest import is_asset_url, manifest_bytes
 from mien_server import auth
 from mien_server.directory import AvatarInfo, Revocation, RoomInfo
 from mien_server.errors import Conflict
@@ -43,6 +44,7 @@ from mien_server.store.tables import (
     AvatarRow,
     BlobRow,
     ExpressionRow,
+    ManifestRow,
     RoomRow,
     TokenRevocationRow,
 )
@@ -188,6 +190,7 @@ class Store:
                 ("rooms", RoomRow),
                 ("expressions", ExpressionRow),
                 ("token_revocations", TokenRevocationRow),
+                ("manifests", ManifestRow),
             ):
                 out[name] = int(
                     (await s.execute(select(func.count()).select_from(table))).scalar_one()
@@ -235,9 +238,56 @@ class Store:
         await s.execute(delete(BlobRow).where(BlobRow.sha256.in_(candidates), ~linked))
 
     async def blob(self, sha: str) -> Blob | None:
+        """The bytes at ``/assets/<sha>``: a file's, or else an avatar's manifest."""
         async with self._read() as s:
             row = await s.get(BlobRow, sha)
-            return None if row is None else Blob(row.sha256, row.media_type, row.data)
+            if row is not None:
+                return Blob(row.sha256, row.media_type, row.data)
+            data = (
+                await s.execute(select(ManifestRow.data).where(ManifestRow.sha256 == sha).limit(1))
+            ).scalar_one_or_none()
+            return None if data is None else Blob(sha, "application/json", data)
+
+    # -- manifests (protocol v5) -----------------------------------------------------
+
+    @staticmethod
+    async def _put_manifest(s: AsyncSession, avatar_id: str, hashes: Mapping[str, str]) -> str:
+        """Store the manifest of the avatar's files (name -> sha256), once; returns its
+        URL (what a v5 Roster names: the same URL on every node, from the files alone)."""
+        data = manifest_bytes({n: asset_path(h) for n, h in hashes.items()})
+        sha = sha256(data)
+        dialect = s.get_bind().dialect.name
+        row = {"avatar_id": avatar_id, "sha256": sha, "data": data}
+        if dialect in _UPSERT:
+            stmt = _UPSERT[dialect](ManifestRow).on_conflict_do_nothing(
+                index_elements=["avatar_id", "sha256"]
+            )
+            await s.execute(stmt, [row])
+        elif await s.get(ManifestRow, (avatar_id, sha)) is None:
+            s.add(ManifestRow(**row))
+            await s.flush()
+        return asset_path(sha)
+
+    async def put_manifest(self, avatar_id: str, assets: Mapping[str, str]) -> str | None:
+        """Directory contract: make sure the manifest of ``assets`` (the avatar's {name:
+        url} map, as ``avatar`` gives it) is stored, for the v5 Rosters that name it;
+        idempotent, a read when it is there. Returns its URL; None when the avatar is
+        gone, or ``assets`` are not content-addressed (nothing to store)."""
+        if not all(is_asset_url(url) for url in assets.values()):
+            return None
+        hashes = {name: url[len("/assets/") :] for name, url in assets.items()}
+        data = manifest_bytes(assets)
+        sha = sha256(data)
+        async with self._read() as s:
+            if await s.get(ManifestRow, (avatar_id, sha)) is not None:
+                return asset_path(sha)
+        try:
+            async with self._write() as s:
+                if await s.get(AvatarRow, avatar_id) is None:
+                    return None
+                return await self._put_manifest(s, avatar_id, hashes)
+        except IntegrityError:  # the avatar was deleted meanwhile
+            return None
 
     # -- avatars ---------------------------------------------------------------------
 
@@ -278,6 +328,8 @@ class Store:
             s.add_all(
                 AvatarFileRow(avatar_id=avatar_id, name=n, sha256=h) for n, h in hashes.items()
             )
+            await s.flush()
+            await self._put_manifest(s, avatar_id, hashes)
         record = await self.get_avatar(avatar_id)
         assert record is not None
         return record, token
@@ -372,6 +424,7 @@ class Store:
                 ).scalars()
             )
             await s.execute(delete(AvatarFileRow).where(AvatarFileRow.avatar_id == avatar_id))
+            await s.execute(delete(ManifestRow).where(ManifestRow.avatar_id == avatar_id))
             # its expressions go with it (no one else could delete them)
             await s.execute(delete(ExpressionRow).where(ExpressionRow.owner == avatar_id))
             gone = await s.execute(delete(AvatarRow).where(AvatarRow.id == avatar_id))
@@ -406,6 +459,8 @@ class Store:
             if uvset is not None:
                 row.uvset = uvset
             await s.flush()
+            if changed:  # a new asset map: its manifest, beside the ones it had
+                await self._put_manifest(s, avatar_id, merged)
             await self._drop_orphans(s, {current[n] for n in changed if n in current})
         return await self.get_avatar(avatar_id)
 

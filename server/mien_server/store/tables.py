@@ -2,7 +2,8 @@
 live once in ``blobs`` under their SHA-256 (content-addressed, shared between avatars),
 and ``avatar_files`` links the two. Rooms keep only a digest of their key; avatars only a
 digest of their owner token. ``expressions`` holds the server-wide user-defined
-expressions, appended to the shipped library in id order. The schema itself is created by
+expressions, appended to the shipped library in id order. ``manifests`` holds each
+avatar's asset maps as the v5 Roster names them. The schema itself is created by
 the Alembic migrations beside this module; keep the two in step."""
 
 from __future__ import annotations
@@ -58,6 +59,21 @@ class AvatarFileRow(Base):
     )
     name: Mapped[str] = mapped_column(String(32), primary_key=True)
     sha256: Mapped[str] = mapped_column(String(64), ForeignKey("blobs.sha256"), index=True)
+
+
+class ManifestRow(Base):
+    """An avatar's v5 asset manifests (``mien_protocol.manifest``): its {name: url} map as
+    one content-addressed JSON file, served at ``/assets/<sha256>`` as blobs are, so a
+    Roster entry names one URL. An avatar keeps every manifest it had (a Roster already
+    sent may name an older one; each is ~1 kB) until it is deleted."""
+
+    __tablename__ = "manifests"
+
+    avatar_id: Mapped[str] = mapped_column(
+        String(32), ForeignKey("avatars.id", ondelete="CASCADE"), primary_key=True
+    )
+    sha256: Mapped[str] = mapped_column(String(64), primary_key=True, index=True)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
 
 
 class RoomRow(Base):
