@@ -95,7 +95,7 @@ class Bot:
                 else await resolve(api, room, key=key, invite=invite, create=True)
             )
             creds = await make_avatar(api, seed=seed, photo=photo, pupils=pupils, name=name)
-            client = RoomClient(api, access, [creds])
+            client = RoomClient(api, access, [creds], assets=False)  # it draws no one
             await client.start()
         except BaseException:
             if owns_api:

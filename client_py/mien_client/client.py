@@ -1,11 +1,15 @@
 """``RoomClient``: the websocket shell of a room member. It mints a join token over REST,
 connects, says Hello (claiming its avatars), and feeds every message into a ``RoomView``
 (sans-I/O: roster, snapshot, frames, gap detection); on a gap it sends one
-SnapshotRequest. It sends state updates for the avatars it drives, only the fields that
-changed (``Outbox``), coalescing calls made in the same instant into one message. When the
-connection drops it reconnects with exponential backoff (with jitter), mints a fresh
-token, and re-sends each driven avatar's full state; close codes that no retry can fix
-(bad token, unknown room or avatar, taken over, version) end it with ``JoinRefused``.
+SnapshotRequest. It speaks protocol v5, whose Rosters name each member's asset manifest:
+before a Roster or RosterUpdate is applied, the manifests it names that are new to the
+client are fetched (``Api.manifest``: once per URL, through the asset cache), so the view
+holds every member's {file name: URL} map as with v1-v4. It sends state updates for the
+avatars it drives, only the fields that changed (``Outbox``), coalescing calls made in the
+same instant into one message. When the connection drops it reconnects with exponential
+backoff (with jitter), mints a fresh token, and re-sends each driven avatar's full state;
+close codes that no retry can fix (bad token, unknown room or avatar, taken over, version)
+end it with ``JoinRefused``.
 
     async with RoomClient(api, access, [creds]) as c:   # joined, roster + snapshot in
         c.set_state(creds.avatar_id, Fields(gaze=(0.3, 0.0)))
@@ -20,6 +24,7 @@ import logging
 import random
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from types import TracebackType
 
 from websockets.asyncio.client import ClientConnection, connect
@@ -34,6 +39,7 @@ from mien_protocol.codec import PROTOCOL_VERSION, decode, decode_control, encode
 from mien_protocol.errors import CloseCode, ProtocolError
 from mien_protocol.messages import (
     Claim,
+    ControlMessage,
     ErrorMessage,
     Fields,
     Hello,
@@ -85,7 +91,10 @@ class RoomClient:
         send_interval: float = 1 / 60,
         tap: Tap | None = None,
         listener: Callable[[float], None] | None = None,
+        assets: bool = True,
     ) -> None:
+        """``assets=False``: do not fetch the members' manifests (a client that only
+        drives, like ``mien bot``); the view's ``assets`` then stay empty under v5."""
         self.api = api
         self.access = access
         self.avatars = list(avatars)
@@ -95,6 +104,10 @@ class RoomClient:
         self.send_interval = send_interval
         self.tap = tap
         self.listener = listener
+        self.resolve_assets = assets
+        # v5: every manifest resolved so far, URL -> {file name: URL} (a recording's
+        # writer reads it: its AVATAR records keep the map)
+        self.manifests: dict[str, dict[str, str]] = {}
         self.view = RoomView()
         self.wanted: dict[str, Fields] = {a.avatar_id: Fields() for a in self.avatars}
         self.outboxes = {a.avatar_id: Outbox() for a in self.avatars}
@@ -221,12 +234,49 @@ class RoomClient:
 
     # -- receiving -------------------------------------------------------------------------
 
-    def _handle(self, raw: bytes | str) -> SnapshotRequest | Pong | None:
-        """Apply one message to the view; returns a message to answer with, if any."""
+    async def _receive(self, ws: ClientConnection) -> SnapshotRequest | Pong | None:
+        """Read one message and apply it (a v5 Roster once its manifests are in)."""
+        raw = await ws.recv()
+        msg: ControlMessage | None = None
+        if isinstance(raw, str):
+            msg = decode_control(raw)
+            if isinstance(msg, Roster | RosterUpdate) and self.resolve_assets:
+                msg = await self._resolve(msg)
+        return self._handle(raw, msg)
+
+    async def _resolve(self, msg: Roster | RosterUpdate) -> Roster | RosterUpdate:
+        """``msg`` with each v5 member's assets filled in from its manifest (the ones not
+        resolved before are fetched together). A manifest that cannot be had is logged
+        and its member left without assets (no face to draw; the rest goes on)."""
+        new = sorted({m.manifest for m in msg.members if m.manifest} - self.manifests.keys())
+        if new:
+            got = await asyncio.gather(*(self.api.manifest(u) for u in new), return_exceptions=True)
+            for url, assets in zip(new, got, strict=True):
+                if isinstance(assets, ClientError):
+                    log.warning("cannot load manifest %s: %s", url, assets.message)
+                elif isinstance(assets, BaseException):
+                    raise assets
+                else:
+                    self.manifests[url] = assets
+        if not any(m.manifest in self.manifests for m in msg.members):
+            return msg
+        members = tuple(
+            replace(m, assets=tuple(sorted(self.manifests[m.manifest].items())))
+            if m.manifest in self.manifests
+            else m
+            for m in msg.members
+        )
+        return replace(msg, members=members)
+
+    def _handle(
+        self, raw: bytes | str, decoded: ControlMessage | None = None
+    ) -> SnapshotRequest | Pong | None:
+        """Apply one message to the view (``decoded``: a text message already decoded,
+        its manifests resolved); returns a message to answer with, if any."""
         if self.tap is not None:
             self.tap(raw, time.monotonic())
         if isinstance(raw, str):
-            msg = decode_control(raw)
+            msg = decode_control(raw) if decoded is None else decoded
             if isinstance(msg, Roster):
                 self.view.receive_roster(msg)
                 self._roster_members = tuple((m.slot, m.avatar_id) for m in msg.members)
@@ -298,7 +348,7 @@ class RoomClient:
             await ws.send(encode_control(Hello(PROTOCOL_VERSION, token, claims)))
             async with asyncio.timeout(10):
                 while not (self.view.synced and self.view.room):
-                    reply = self._handle(await ws.recv())
+                    reply = await self._receive(ws)
                     if reply is not None:
                         await ws.send(encode(reply))
         except ConnectionClosed as e:
@@ -330,7 +380,7 @@ class RoomClient:
                 assert ws is not None
                 try:
                     while True:
-                        reply = self._handle(await ws.recv())
+                        reply = await self._receive(ws)
                         if reply is not None:
                             await ws.send(encode(reply))
                 except ConnectionClosed as e:

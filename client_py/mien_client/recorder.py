@@ -42,6 +42,7 @@ async def record(
             log.warning("could not cache the assets of %s: %s", avatar_id, e)
 
     client = RoomClient(api, access, tap=writer.message)
+    writer.manifests = client.manifests  # v5: the maps the Rosters' manifests resolve to
     try:
         await client.start()
         if started is not None:

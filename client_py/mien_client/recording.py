@@ -11,7 +11,9 @@ more than the stream itself and replays or renders exactly as it was seen.
               · 6 AVATAR (u8 n, avatar id, u8 files, per file: u8 n, name, sha256 32 bytes)
 
 An AVATAR record is written the first time a Roster names an avatar (or when its assets
-change), not every Roster: a Roster repeats every member, and its hashes as hex JSON.
+change), not every Roster: a Roster repeats every member, and its hashes as hex JSON. A
+v5 Roster names each member's manifest instead; the record holds the map it resolves to
+(``RecordingWriter.manifests``), so a recording reads the same whatever the protocol.
 
 ``RecordingWriter`` appends and flushes as it goes (a crash leaves a readable prefix);
 ``read_recording`` checks everything and raises ``RecordingError`` saying where the file
@@ -22,6 +24,7 @@ from __future__ import annotations
 import json
 import time
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 from pathlib import Path
@@ -163,6 +166,9 @@ class RecordingWriter:
         self._flushed = self.t0
         self._avatars: dict[str, bytes] = {}
         self._room = b""
+        # v5 Rosters name manifests: their resolved maps (the recorder shares its
+        # RoomClient's ``manifests``), for AVATAR records that hold the map as before
+        self.manifests: Mapping[str, Mapping[str, str]] = {}
         self.f.write(MAGIC)
         head = {"format": FORMAT, "version": VERSION, "started": self.started, **header}
         self._record(Kind.HEADER, json.dumps(head, separators=(",", ":")).encode(), self.t0)
@@ -199,8 +205,14 @@ class RecordingWriter:
                 self._room = room
                 self._record(Kind.ROOM, room, t)
             for m in roster.members:
+                assets = dict(m.assets)
+                if m.manifest:
+                    resolved = self.manifests.get(m.manifest)
+                    if resolved is None:  # not fetched: nothing to keep
+                        continue
+                    assets = dict(resolved)
                 try:
-                    payload = encode_avatar(m.avatar_id, dict(m.assets))
+                    payload = encode_avatar(m.avatar_id, assets)
                 except ClientError:  # not content-addressed: nothing to keep
                     continue
                 if self._avatars.get(m.avatar_id) != payload:

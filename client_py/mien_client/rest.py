@@ -20,6 +20,8 @@ import httpx
 from mien_client.errors import ConnectionFailed, ServerError
 from mien_face.bundle import Bundle
 from mien_face.expressions import ExpressionLibrary, default_library, from_dict
+from mien_protocol.errors import RemoteProtocolError
+from mien_protocol.manifest import parse_manifest
 
 ASSET_URL = re.compile(r"^/assets/([0-9a-f]{64})$")
 
@@ -83,6 +85,8 @@ class Api:
         headers = {"X-API-Key": api_key} if api_key else {}
         self.http = httpx.AsyncClient(base_url=self.base_url, timeout=30.0, headers=headers)
         self._libraries: dict[str, ExpressionLibrary] = {}
+        # v5 manifests: URL -> its asset map, one fetch per URL however many ask at once
+        self._manifests: dict[str, asyncio.Future[dict[str, str]]] = {}
 
     async def __aenter__(self) -> Api:
         return self
@@ -217,6 +221,27 @@ class Api:
             data = resp.content
             self.cache.put(sha, data)
         return data
+
+    async def manifest(self, url: str) -> dict[str, str]:
+        """The {file name: URL} map of a v5 Roster member's manifest (``url``), fetched
+        through the asset cache once per URL (the bytes are checked against it) and kept;
+        a failed fetch is tried again on the next call."""
+        fut = self._manifests.get(url)
+        if fut is None:
+            fut = self._manifests[url] = asyncio.ensure_future(self._fetch_manifest(url))
+            fut.add_done_callback(lambda f: self._forget_failed(url, f))
+        return dict(await asyncio.shield(fut))
+
+    def _forget_failed(self, url: str, fut: asyncio.Future[dict[str, str]]) -> None:
+        if (fut.cancelled() or fut.exception() is not None) and self._manifests.get(url) is fut:
+            del self._manifests[url]
+
+    async def _fetch_manifest(self, url: str) -> dict[str, str]:
+        data = await self.asset(url)
+        try:
+            return parse_manifest(data, url)
+        except RemoteProtocolError as e:
+            raise ServerError(e.message, 0, "bad_manifest") from None
 
     async def bundle_files(self, assets: Mapping[str, str]) -> dict[str, bytes]:
         """A member's asset URLs (file name -> URL) as file name -> bytes."""
