@@ -18,9 +18,10 @@ import {
 
 export { decodeControl, encodeControl } from "./control.js";
 
-export const PROTOCOL_VERSION = 4;
+/** v5: Roster members name their asset manifest (control.js); binary messages are v4's. */
+export const PROTOCOL_VERSION = 5;
 /** Versions this client can speak (the Hello picks one for the connection). */
-export const SUPPORTED_VERSIONS = [1, 2, 3, 4];
+export const SUPPORTED_VERSIONS = [1, 2, 3, 4, 5];
 
 export const Kind = Object.freeze({
   SNAPSHOT: 0x01,

@@ -4,6 +4,8 @@
 //   {type: "hello", version, token, claims: [{avatar_id, owner_token}]}
 //   {type: "roster", version, room, members: [{slot, avatar_id, assets: {name: url}}],
 //    driven: [slot], expression_library}
+//    (v5: members: [{slot, avatar_id, manifest: "/assets/<sha256>"}], the URL of the
+//    member's asset manifest instead of its assets; manifest.js fetches them)
 //   {type: "roster_update", version, room, members: [...as in a roster], left: [slot],
 //    expression_library}
 //   {type: "latency", members: {"<slot>": ms}}  (v4; decoded as members: [[slot, ms]] by slot)
@@ -12,6 +14,10 @@ import { CloseCode, LocalProtocolError, RemoteProtocolError } from "./errors.js"
 import { MAX_AVATAR_ID_LENGTH, MAX_SLOTS, MAX_SLOTS_V2 } from "./wire.js";
 
 export const MAX_CONTROL_SIZE = 65536;
+/** v5: Roster members name their asset manifest (SPEC.md 6, "Asset manifests"). */
+export const MANIFEST_VERSION = 5;
+/** A content-addressed asset URL as servers write them (what a v5 manifest must be). */
+export const ASSET_URL = /^\/assets\/[0-9a-f]{64}$/;
 /** v2: the most a server's Roster may take (a room of 4096 avatars); every other control
  * message stays within MAX_CONTROL_SIZE. */
 export const MAX_ROSTER_SIZE = 1 << 20;
@@ -75,14 +81,25 @@ function hello(o) {
 }
 
 /** A Roster's or RosterUpdate's `members` (`where` names the message in errors): each slot
- * listed once, assets a map of names to URL strings. */
+ * listed once, assets a map of names to URL strings (v5: a manifest URL instead). */
 function memberList(o, where) {
   const seen = new Set();
+  // the version is checked after the members (as before v5); here it picks the form
+  const version = o.obj.version;
+  const manifests = Number.isInteger(version) && version >= MANIFEST_VERSION && version <= 0xffff;
   return o.array("members", MAX_SLOTS_V2).map((item, i) => {
     const m = new Obj(item, `${where}.members[${i}]`);
     const slot = m.integer("slot", 0, MAX_SLOTS_V2 - 1);
     if (seen.has(slot)) throw new RemoteProtocolError(`${where}.members[${i}]: slot ${slot} listed twice`);
     seen.add(slot);
+    if (manifests) {
+      const url = m.get("manifest");
+      if (typeof url !== "string" || !ASSET_URL.test(url)) {
+        throw new RemoteProtocolError(
+          `${where}.members[${i}]: field 'manifest' must be an /assets/<sha256> URL (64 lower-case hex digits)`);
+      }
+      return { slot, avatar_id: m.avatarId("avatar_id"), manifest: url };
+    }
     const assets = m.get("assets");
     if (assets === null || typeof assets !== "object" || Array.isArray(assets) ||
         !Object.values(assets).every((v) => typeof v === "string" && v.length <= MAX_STRING_LENGTH)) {
@@ -194,6 +211,12 @@ export function decodeControl(text, maxSize = MAX_ROSTER_SIZE) {
   throw new RemoteProtocolError(`unknown control message type ${JSON.stringify(kind)}`);
 }
 
+/** A member as a Roster of `version` writes it: v5 names its manifest, older its assets. */
+function memberJSON(m, version) {
+  if (version >= MANIFEST_VERSION) return { slot: m.slot, avatar_id: m.avatar_id, manifest: m.manifest };
+  return { slot: m.slot, avatar_id: m.avatar_id, assets: m.assets };
+}
+
 /** The JSON text of a control message (compact, keys in a fixed order). */
 export function encodeControl(msg) {
   let obj;
@@ -205,13 +228,13 @@ export function encodeControl(msg) {
   } else if (msg.type === "roster") {
     obj = {
       type: "roster", version: msg.version, room: msg.room,
-      members: msg.members.map((m) => ({ slot: m.slot, avatar_id: m.avatar_id, assets: m.assets })),
+      members: msg.members.map((m) => memberJSON(m, msg.version)),
       driven: msg.driven ?? [], expression_library: msg.expression_library ?? "",
     };
   } else if (msg.type === "roster_update") {
     obj = {
       type: "roster_update", version: msg.version, room: msg.room,
-      members: (msg.members ?? []).map((m) => ({ slot: m.slot, avatar_id: m.avatar_id, assets: m.assets })),
+      members: (msg.members ?? []).map((m) => memberJSON(m, msg.version)),
       left: msg.left ?? [], expression_library: msg.expression_library ?? "",
     };
   } else if (msg.type === "latency") {

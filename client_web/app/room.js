@@ -1,6 +1,7 @@
 // The room view: the connection, the room model, the stage, your controls and the
 // bandwidth readout, wired together. Remote avatars animate toward what the server last
 // said; your own avatar toward what you last asked for (the server's echo confirms it).
+import { ManifestCache } from "../manifest.js";
 import { quantiseFields } from "../quant.js";
 import { Connection } from "./connection.js";
 import { Controls } from "./controls.js";
@@ -17,6 +18,7 @@ export class RoomView {
   constructor(root, { api, face, link, myFace, onStatus, picker }) {
     Object.assign(this, { api, face, link, myFace, onStatus });
     this.state = new RoomState();
+    this.manifestCache = new ManifestCache(); // v5: each manifest URL fetched once
     this.meter = new Meter(2);
     this.names = new Map(); // avatar id -> name
     this.watchers = [];
@@ -150,13 +152,28 @@ export class RoomView {
 
   /** Names and (when a join comes before its roster) asset URLs from the REST API. */
   async describe(avatarId) {
-    if (this.names.has(avatarId) && this.state.assets.has(avatarId)) return;
+    const known = () => this.state.assets.has(avatarId) || this.state.manifests.has(avatarId);
+    if (this.names.has(avatarId) && known()) return;
     try {
       const a = await this.api.avatar(avatarId);
       this.names.set(avatarId, a.name);
-      if (!this.state.assets.has(avatarId)) this.state.assets.set(avatarId, a.assets);
+      if (!known()) this.state.assets.set(avatarId, a.assets);
     } catch (e) {
       console.warn(`avatar ${avatarId}: ${e.message}`);
+    }
+  }
+
+  /** v5: the asset map of the manifest the Roster names for `avatarId`, fetched once per
+   * URL (many members may share one); a manifest that cannot be had leaves the face
+   * unloaded (and is tried again when the avatar is next seated). */
+  async resolveAssets(avatarId) {
+    const url = this.state.manifests.get(avatarId);
+    if (!url || this.state.assets.has(avatarId)) return;
+    this.manifestCache ??= new ManifestCache();
+    try {
+      this.state.resolveManifest(avatarId, url, await this.manifestCache.get(url));
+    } catch (e) {
+      console.warn(`avatar ${avatarId}: manifest ${url}: ${e.message}`);
     }
   }
 
@@ -166,7 +183,7 @@ export class RoomView {
     const own = this.state.driven.has(slot);
     const label = () => `${this.nameOf(m.avatarId)}${own ? " (you)" : ""}`;
     this.stage.seat(slot, m.avatarId, label());
-    await this.describe(m.avatarId);
+    await Promise.all([this.describe(m.avatarId), this.resolveAssets(m.avatarId)]);
     // the slot may have changed hands while we waited: then that join seats it. A Snapshot
     // that came meanwhile replaces the member objects but not who holds the slot, and
     // does not count it as joined, so compare the avatar, not the object (else its face

@@ -1,5 +1,7 @@
 // The room as this client knows it, with no I/O: members by slot (avatar id, assets,
-// full target Fields), the slots this connection drives, and frame sequencing. It applies
+// full target Fields), the slots this connection drives, and frame sequencing. A v5 Roster
+// names each avatar's asset manifest instead of its assets: `manifests` holds the URL and
+// `assets` the map once the caller has fetched it (resolveManifest). It applies
 // Roster, RosterUpdate (v3: merged into the held Roster, SPEC.md 6), Snapshot and
 // RoomFrame messages as SPEC.md 5.2-5.4 says (leaves, then joins,
 // then updates; only the next seq of the same epoch; otherwise one SnapshotRequest and
@@ -25,6 +27,7 @@ export class RoomState {
     this.members = new Map(); // slot -> {slot, avatarId, fields}
     this.roster = new Map(); // slot -> avatar id, as the held Roster (and its updates) say
     this.assets = new Map(); // avatar id -> {name: url}
+    this.manifests = new Map(); // v5: avatar id -> its manifest's URL (assets: once fetched)
     this.driven = new Set();
     this.room = null;
     this.library = "";
@@ -48,8 +51,28 @@ export class RoomState {
     this.library = msg.expression_library;
     this.driven = new Set(msg.driven);
     this.roster = new Map(msg.members.map((m) => [m.slot, m.avatar_id]));
-    for (const m of msg.members) this.assets.set(m.avatar_id, m.assets);
+    for (const m of msg.members) this.setAssets(m);
     return { roster: true };
+  }
+
+  /** A roster member's URLs: its assets (v1-v4), or (v5) its manifest's URL, whose map
+   * replaces what was held for the avatar once fetched (a new URL: its files changed). */
+  setAssets(m) {
+    if (m.manifest === undefined) {
+      this.assets.set(m.avatar_id, m.assets);
+      this.manifests.delete(m.avatar_id);
+    } else if (this.manifests.get(m.avatar_id) !== m.manifest) {
+      this.manifests.set(m.avatar_id, m.manifest);
+      this.assets.delete(m.avatar_id);
+    }
+  }
+
+  /** v5: the map fetched from `url` is `avatarId`'s, if the Roster still names that
+   * manifest for it (a newer one may have come meanwhile). -> whether it was taken. */
+  resolveManifest(avatarId, url, assets) {
+    if (this.manifests.get(avatarId) !== url) return false;
+    this.assets.set(avatarId, assets);
+    return true;
   }
 
   /** v3: merge what changed since the held Roster: left slots are dropped, joined members'
@@ -68,8 +91,13 @@ export class RoomState {
     for (const m of msg.members) this.roster.set(m.slot, m.avatar_id);
     // An avatar still held at another slot (or moved to one in this update) keeps its URLs.
     const held = new Set(this.roster.values());
-    for (const id of gone) if (!held.has(id)) this.assets.delete(id);
-    for (const m of msg.members) this.assets.set(m.avatar_id, m.assets);
+    for (const id of gone) {
+      if (!held.has(id)) {
+        this.assets.delete(id);
+        this.manifests.delete(id);
+      }
+    }
+    for (const m of msg.members) this.setAssets(m);
     return { joined: msg.members.map((m) => m.slot), left: [...msg.left] };
   }
 

@@ -51,17 +51,17 @@ function make() {
 const DELTA_FRAME = Uint8Array.from(
   "84012d0000ac04ffff0f8104ffff0f8204ffff0f8304ffff0f".match(/../g), (h) => parseInt(h, 16));
 
-test("hello first with v4, then a step down to v3, v2 and v1 on each 4426", async () => {
+test("hello first with v5, then a step down to v4, v3, v2 and v1 on each 4426", async () => {
   FakeSocket.all = [];
   const { conn } = make();
   conn.start();
   await tick();
   const first = JSON.parse(FakeSocket.all[0].sent[0]);
   assert.equal(first.type, "hello");
-  assert.equal(first.version, 4);
+  assert.equal(first.version, 5);
   assert.equal(FakeSocket.all[0].url, "ws://h/ws", "no token in the URL (access logs)");
   assert.deepEqual(FakeSocket.all[0].protocols, ["mien", "mien.token.tok"]);
-  for (const [i, older] of [[0, 3], [1, 2], [2, 1]]) {
+  for (const [i, older] of [[0, 4], [1, 3], [2, 2], [3, 1]]) {
     FakeSocket.all[i].drop(4426, `version ${older + 1} not spoken`);
     await tick();
     await tick();
@@ -90,7 +90,7 @@ test("a fatal close stops with its message; a drop retries", async () => {
   b.conn.stop();
 });
 
-test("a v4 connection takes delta frames; a v2 one closes with 4400 on them", async () => {
+test("a v5 connection takes delta frames; a v2 one closes with 4400 on them", async () => {
   FakeSocket.all = [];
   const { conn, binary } = make();
   conn.start();
@@ -98,12 +98,12 @@ test("a v4 connection takes delta frames; a v2 one closes with 4400 on them", as
   FakeSocket.all[0].onmessage({ data: DELTA_FRAME.buffer.slice(0) });
   assert.deepStrictEqual(binary[0].updates[0], { slot: 0, delta: { eyes: [4, 0], gaze: [-1, -1], head: [-1, -1, -1] } });
   assert.equal(FakeSocket.all[0].closed, undefined);
-  for (const i of [0, 1]) {
-    FakeSocket.all[i].drop(4426); // now speak v3, then v2
+  for (const i of [0, 1, 2]) {
+    FakeSocket.all[i].drop(4426); // now speak v4, v3, then v2
     await tick();
     await tick();
   }
-  const v2 = FakeSocket.all[2];
+  const v2 = FakeSocket.all[3];
   assert.equal(JSON.parse(v2.sent[0]).version, 2);
   const quiet = console.error;
   console.error = () => {};
