@@ -139,7 +139,8 @@ def _connect(
     buf = bytearray(rest)
     slots: list[int] = list(spec.get("slots", []))
     if cfg["target"] == "mien":
-        hello = encode_control(Hello(PROTOCOL_VERSION, spec["token"]))
+        # v5 (the default): Roster members name manifests, ~130 B an entry, not ~1 kB
+        hello = encode_control(Hello(int(spec.get("version", PROTOCOL_VERSION)), spec["token"]))
         sock.sendall(client_frame(hello.encode(), text=True))
         got_snapshot = False
         while not got_snapshot:

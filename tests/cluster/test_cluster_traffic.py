@@ -8,6 +8,9 @@ the test's own, a room of up to 48 members.
   4404), and every other member sees it leave.
 - A saved UV set or a replaced image, through any node, reaches every member as the
   avatar's new asset URLs (the owner node announces it).
+- Protocol v5: a member on a follower gets each avatar's manifest URL from the owner's
+  Rosters, and the manifest serves from its own node (the asset map a v4 member of the
+  same room gets inline), before and after an edit made through a third node.
 - A member on a follower that stops reading is skipped and resynced on its own, as on one
   node: the other members of that node keep every frame and get no Snapshot (a follower
   used to re-register all its members each second while any one of them lagged)."""
@@ -38,7 +41,7 @@ from test_cluster_faults import max_gap, owner_of, stop_all
 from mien_loadtest.bots import _connect, _read_frame
 from mien_loadtest.setup import Room, seed_store
 from mien_loadtest.wire import client_frame
-from mien_protocol.codec import PROTOCOL_VERSION, decode_control, encode_control
+from mien_protocol.codec import decode_control, encode_control
 from mien_protocol.messages import Hello, Roster, RosterUpdate
 
 ROOM_SIZE = 48
@@ -69,7 +72,7 @@ async def _seed(data: Path) -> tuple[list[Room], dict[str, str]]:
     await store.open()
     extra = {}
     try:
-        for name in ("victim", "edited"):
+        for name in ("victim", "edited", "manifested"):
             rec, owner_token = await store.create_avatar(
                 name,
                 fitted.files,
@@ -101,11 +104,16 @@ def bytes_in(redis: RedisServer) -> int:
     raise AssertionError("no total_net_input_bytes in INFO")
 
 
+# The join-burst test counts Rosters through Redis in v4's, whose entries carry every
+# asset URL (~1 kB each): v5's manifests make a Roster small beside the other traffic
+ROSTER_VERSION = 4
+
+
 def raw_join(url: str, token: str) -> socket.socket:
     """A bare websocket member (mien_loadtest's): joined, holding its Snapshot."""
     host, port = url.split("//")[1].split(":")
     cfg = {"host": host, "port": int(port), "path": "/ws", "target": "mien"}
-    sock, _, _ = _connect(cfg, {"token": token})
+    sock, _, _ = _connect(cfg, {"token": token, "version": ROSTER_VERSION})
     return sock
 
 
@@ -123,7 +131,7 @@ def roster_bytes(url: str, token: str) -> int:
         while b"\r\n\r\n" not in buf:
             buf += sock.recv(4096)
         buf = bytearray(bytes(buf).partition(b"\r\n\r\n")[2])
-        hello = encode_control(Hello(PROTOCOL_VERSION, token))
+        hello = encode_control(Hello(ROSTER_VERSION, token))
         sock.sendall(client_frame(hello.encode(), text=True))
         while True:
             op, payload = _read_frame(sock, buf)
@@ -314,4 +322,79 @@ async def test_edits_through_any_node_reach_every_member(
         took = await wait_until(lambda: everyone_has("closed.png", after["closed.png"]), 3.0)
         print(f"closed image replaced through c: every member has its new URL after {took:.2f} s")
     finally:
+        await stop_all(members)
+
+
+class ManifestWatcher(Member):
+    """A v5 member that keeps each avatar's manifest URL from its Rosters and updates."""
+
+    def __init__(self, *a: Any, **kw: Any) -> None:
+        super().__init__(*a, version=5, **kw)
+        self.manifests: dict[str, str] = {}
+
+    def _control(self, raw: str) -> None:
+        super()._control(raw)
+        msg = decode_control(raw)
+        if isinstance(msg, (Roster, RosterUpdate)):
+            assert msg.version == 5, raw[:80]
+            for m in msg.members:
+                self.manifests[m.avatar_id] = m.manifest
+
+
+async def test_a_follower_member_gets_manifests_that_serve_from_its_node(
+    rooms: tuple[Path, list[Room], dict[str, str]], cluster: tuple[RedisServer, list[NodeProcess]]
+) -> None:
+    import httpx
+
+    from mien_server import auth
+
+    redis, nodes = cluster
+    room = rooms[1][1]  # avatars 42-43 (the other tests of this room use 0-6 and 40-41)
+    edited, owner_token = rooms[2]["manifested"].split()
+    token = auth.sign(SECRET, "join", room.id, [edited], ttl_s=600.0)
+    owner = ManifestWatcher("m0@a", nodes[0].url, room.tokens[42], room.avatars[42])
+    follower = ManifestWatcher("m1@b", nodes[1].url, room.tokens[43], room.avatars[43])
+    await owner.start()  # the first member: its node owns the room
+    await follower.start()
+    old = await AssetWatcher("m2@c", nodes[2].url, token, edited).start()  # v4: assets inline
+    members: list[Member] = [owner, follower, old]
+    b = httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[1].port}")
+    try:
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
+        assert owner_of(redis, room) == "a"
+        avatars = [room.avatars[42], room.avatars[43], edited]
+
+        async def served_from_b(avatar: str) -> dict[str, str]:
+            url = follower.manifests[avatar]
+            r = await b.get(url)
+            assert r.status_code == 200, (avatar, url, r.text)
+            assert r.headers["content-type"] == "application/json"
+            got: dict[str, str] = r.json()
+            return got
+
+        for avatar in avatars:
+            assets = await served_from_b(avatar)
+            # the map a v4 member of the same room gets inline, and what REST says
+            assert assets == old.assets[avatar]
+            assert assets == (await b.get(f"/api/avatars/{avatar}")).json()["assets"]
+            for url in assets.values():
+                assert (await b.get(url)).status_code == 200, url
+        print(f"a v5 member on b: {len(avatars)} manifests from a's Rosters serve from b")
+        # an edit through c: the follower's member gets a new manifest, served from b
+        before = follower.manifests[edited]
+        auth_h = {"Authorization": f"Bearer {owner_token}"}
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[2].port}") as c:
+            uv = (await c.get(f"/api/avatars/{edited}/uvset")).json()
+            uv["uv"][0] = [0.25, 0.75]
+            r = await c.put(f"/api/avatars/{edited}/uvset", json=uv, headers=auth_h)
+            assert r.status_code == 200, r.text
+        took = await wait_until(lambda: follower.manifests[edited] != before, 3.0)
+        print(f"uvset saved through c: the member on b has its new manifest after {took:.2f} s")
+        now = await served_from_b(edited)
+        assert now == (await b.get(f"/api/avatars/{edited}")).json()["assets"]
+        await wait_until(lambda: old.assets[edited] == now, 3.0)  # v4: the same, inline
+        assert (await b.get(before)).status_code == 200  # the old manifest still serves
+    finally:
+        await b.aclose()
         await stop_all(members)
