@@ -495,7 +495,8 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
 
         stack.callback(kill_all)
         # a burst of N joins moves O(N²) Roster bytes (each newcomer gets the whole room:
-        # ~1 kB an avatar, its asset URLs), announced paced (room.ROSTER_BYTES_PER_S)
+        # ~130 B an avatar in v5, its manifest's URL; ~1 kB in v4, every asset URL),
+        # announced paced (room.ROSTER_BYTES_PER_S)
         limit = 60 + 0.15 * total_clients
         for i, bots in enumerate(specs):
             if not bots:
