@@ -1,4 +1,5 @@
-"""/assets/{sha256}: content-addressed bytes of avatar files. The hash is the URL and the
+"""/assets/{sha256}: content-addressed bytes of avatar files, and of avatars' v5 asset
+manifests (their {name: url} maps, which v5 Rosters name). The hash is the URL and the
 ETag, so a response never changes: cacheable forever, 304 on a matching If-None-Match."""
 
 from __future__ import annotations
