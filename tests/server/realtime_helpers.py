@@ -119,6 +119,19 @@ def token(room: str = "r0", avatars: tuple[str, ...] = (), ttl_s: float = 3600.0
     return sign(SECRET, "join", room, avatars, ttl_s=ttl_s)
 
 
+def rest_join_token(c: Any, room: dict[str, Any], *avatars: dict[str, Any]) -> str:
+    """A join token from the REST API (``c``: an httpx client on the server) for ``room``
+    (as POST /api/rooms made it, with its room_key) driving ``avatars`` (as POST
+    /api/avatars made them); none: a viewer's."""
+    r = c.post(
+        f"/api/rooms/{room['id']}/tokens",
+        json={"avatars": [{"id": a["id"], "owner_token": a["owner_token"]} for a in avatars]},
+        headers={"X-Room-Key": room["room_key"]},
+    )
+    assert r.status_code == 201, r.text
+    return str(r.json()["token"])
+
+
 def settings(**overrides: Any) -> Settings:
     base: dict[str, Any] = {"secret": SECRET, "host": "127.0.0.1", "port": 0}
     base.update(overrides)

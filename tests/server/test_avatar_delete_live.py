@@ -9,7 +9,7 @@ import json
 from typing import TYPE_CHECKING, Any
 
 import httpx
-from realtime_helpers import join
+from realtime_helpers import join, rest_join_token
 from test_rest_avatars import bundle_files
 from websockets.exceptions import ConnectionClosed
 
@@ -19,16 +19,6 @@ from mien_protocol.messages import Roster, RosterUpdate
 
 if TYPE_CHECKING:
     from conftest import LiveServer
-
-
-def _token(c: httpx.Client, room: dict[str, Any], *avatars: dict[str, Any]) -> str:
-    r = c.post(
-        f"/api/rooms/{room['id']}/tokens",
-        json={"avatars": [{"id": a["id"], "owner_token": a["owner_token"]} for a in avatars]},
-        headers={"X-Room-Key": room["room_key"]},
-    )
-    assert r.status_code == 201, r.text
-    return str(r.json()["token"])
 
 
 async def _left_slots(ws: Any, timeout: float) -> set[int]:
@@ -57,9 +47,9 @@ def test_delete_closes_the_driving_session_and_the_room_sees_it_leave(
         assert driven.status_code == other.status_code == 201
         doomed, stays = driven.json(), other.json()
         room = c.post("/api/rooms", json={"name": "deletion"}).json()
-        driver_token = _token(c, room, doomed)
-        viewer_token = _token(c, room, stays)
-        watcher_token = _token(c, room)
+        driver_token = rest_join_token(c, room, doomed)
+        viewer_token = rest_join_token(c, room, stays)
+        watcher_token = rest_join_token(c, room)
 
     async def scenario() -> None:
         driver = await join(live_server.ws_url, driver_token)

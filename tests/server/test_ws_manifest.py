@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import httpx
 import pytest
 from PIL import Image, ImageOps
-from realtime_helpers import Client, join
+from realtime_helpers import Client, join, rest_join_token
 from test_rest_avatars import bundle_files
 from websockets.asyncio.client import connect
 
@@ -32,16 +32,6 @@ def _avatar(c: httpx.Client, bundle: dict[str, bytes], name: str) -> dict[str, A
     r = c.post("/api/avatars/bundle", files=bundle_files(bundle), data={"name": name})
     assert r.status_code == 201, r.text
     return dict(r.json())
-
-
-def _token(c: httpx.Client, room: dict[str, Any], *avatars: dict[str, Any]) -> str:
-    r = c.post(
-        f"/api/rooms/{room['id']}/tokens",
-        json={"avatars": [{"id": a["id"], "owner_token": a["owner_token"]} for a in avatars]},
-        headers={"X-Room-Key": room["room_key"]},
-    )
-    assert r.status_code == 201, r.text
-    return str(r.json()["token"])
 
 
 def _served_manifest(c: httpx.Client, url: str) -> dict[str, str]:
@@ -73,7 +63,11 @@ def test_v5_members_get_manifests_that_serve_and_v4_members_the_assets_inline(
     with live_server.client() as c:
         ann, ben = (_avatar(c, astronaut_bundle, n) for n in ("ann", "ben"))
         room = c.post("/api/rooms", json={"name": "manifests"}).json()
-        tok_ann, tok_ben, tok_viewer = _token(c, room, ann), _token(c, room, ben), _token(c, room)
+        tok_ann, tok_ben, tok_viewer = (
+            rest_join_token(c, room, ann),
+            rest_join_token(c, room, ben),
+            rest_join_token(c, room),
+        )
     want = {ann["id"]: ann["assets"], ben["id"]: ben["assets"]}
 
     async def scenario() -> tuple[Roster, Roster, RosterUpdate]:
@@ -113,8 +107,8 @@ def test_a_v5_roster_entry_is_a_tenth_of_a_v4_one(
     with live_server.client() as c:
         avatars = [_avatar(c, astronaut_bundle, f"big{i}") for i in range(n)]
         room = c.post("/api/rooms", json={"name": "size"}).json()
-        driver = _token(c, room, *avatars)  # one connection drives them all
-        viewer = _token(c, room)
+        driver = rest_join_token(c, room, *avatars)  # one connection drives them all
+        viewer = rest_join_token(c, room)
 
     async def scenario() -> tuple[str, str]:
         d = await join(live_server.ws_url, driver)
@@ -155,7 +149,7 @@ def test_changed_images_get_a_new_manifest_and_the_old_one_still_serves(
     with live_server.client() as c:
         eve = _avatar(c, astronaut_bundle, "eve")
         room = c.post("/api/rooms", json={"name": "edits"}).json()
-        tok_eve, tok_viewer = _token(c, room, eve), _token(c, room)
+        tok_eve, tok_viewer = rest_join_token(c, room, eve), rest_join_token(c, room)
         closed = _inverted(c, eve["assets"]["closed.png"])
     auth = {"Authorization": f"Bearer {eve['owner_token']}"}
 
@@ -195,7 +189,7 @@ def test_an_avatar_stored_without_a_manifest_gets_one_when_it_joins(
     with live_server.client() as c:
         old = _avatar(c, astronaut_bundle, "stored-before-v5")
         room = c.post("/api/rooms", json={"name": "upgrade"}).json()
-        tok = _token(c, room, old)
+        tok = rest_join_token(c, room, old)
         url = manifest_url(old["assets"])
         assert c.get(url).status_code == 200
         # as a server before v5 left it: the avatar and its files, no manifest
@@ -222,7 +216,7 @@ def test_older_versions_get_their_rosters_as_before(
     with live_server.client() as c:
         a = _avatar(c, astronaut_bundle, f"v{version}")
         room = c.post("/api/rooms", json={"name": f"v{version}"}).json()
-        tok = _token(c, room, a)
+        tok = rest_join_token(c, room, a)
 
     async def scenario() -> Roster:
         cl = await join(live_server.ws_url, tok, hello=Hello(version, tok))
