@@ -261,6 +261,8 @@ class Node:
         self.reconnects = 0
         # (Realtime) a cluster-wide event from another node, e.g. {"end_avatar": id, ...}
         self.on_event: Callable[[dict[str, Any]], None] | None = None
+        # called after pub/sub came back: events sent meanwhile (mien:events) are lost
+        self.on_reconnect: Callable[[], None] | None = None
 
     async def start(self) -> None:
         self.tasks = [
@@ -323,6 +325,8 @@ class Node:
                     log.warning("cluster: pub/sub reconnected; resyncing %d rooms", len(self.rooms))
                     for cr in list(self.rooms.values()):
                         cr.resync_all()
+                    if self.on_reconnect is not None:
+                        self.on_reconnect()
                 self.generation += 1
                 backoff = 0.05
                 while True:
@@ -371,7 +375,8 @@ class Node:
 
     async def broadcast(self, event: dict[str, Any]) -> None:
         """Tell every other node (``on_event`` there). At most once, as all pub/sub: a
-        node cut off from Redis at that moment misses it (docs/ARCHITECTURE.md)."""
+        node cut off from Redis at that moment misses it, and looks again at what it
+        holds when it is back (``on_reconnect``: Realtime.recheck_avatars)."""
         data = json.dumps({**event, "node": self.name}).encode()
         try:
             await self.publish(EVENTS, data)

@@ -650,6 +650,7 @@ class Realtime:
 
             self.cluster = Node(self.settings, self.settings.redis_url, self.settings.node_name)
             self.cluster.on_event = self.on_cluster_event
+            self.cluster.on_reconnect = self.recheck_avatars
             await self.cluster.start()
         self._watchdog = asyncio.create_task(self._watch(), name="mien-send-watchdog")
         self._revocation_poll = asyncio.create_task(
@@ -902,6 +903,38 @@ class Realtime:
         avatar_id, assets = event.get("assets_of"), event.get("assets")
         if isinstance(avatar_id, str) and isinstance(assets, dict):
             self.assets_changed(avatar_id, {str(k): str(v) for k, v in assets.items()})
+
+    def recheck_avatars(self) -> None:
+        """(cluster) After this node was cut off from Redis: the cluster-wide events it
+        may have missed (an avatar deleted, its files changed, on another node) are read
+        again from the store for every avatar driven here (``_recheck``)."""
+        task = asyncio.get_running_loop().create_task(self._recheck())
+        self._ending.add(task)
+        task.add_done_callback(self._ending.discard)
+
+    async def _recheck(self) -> None:
+        held: dict[str, tuple[tuple[str, str], ...]] = {}
+        for rr in list(self.rooms.values()):
+            for slot, conn in rr.room.driver.items():
+                seat = rr.room.seats.get(slot)
+                if isinstance(conn, Connection) and not conn.closed and seat is not None:
+                    held[seat.avatar_id] = seat.assets
+        gone = 0
+        for avatar_id, assets in held.items():
+            try:
+                info = await self.directory.avatar(avatar_id)
+            except Exception as e:  # the store may be briefly unreachable
+                log.warning("recheck of avatar %s failed: %s", avatar_id, e)
+                continue
+            if info is None:
+                gone += 1
+                self.end_avatar(
+                    avatar_id, CloseCode.AVATAR_DELETED, f"avatar {avatar_id} was deleted"
+                )
+            elif tuple(sorted(info.assets.items())) != assets:
+                self.assets_changed(avatar_id, dict(info.assets))
+        if held:
+            log.info("cluster: rechecked %d avatars after a reconnect; %d gone", len(held), gone)
 
     def end_avatar(self, avatar_id: str, code: CloseCode, reason: str) -> int:
         """An avatar is gone (deleted): close every connection on this node that drives

@@ -51,8 +51,8 @@ LIMITS = {"max_connections_per_client": "1000"}
 
 @pytest.fixture(scope="module")
 def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Room], dict[str, str]]:
-    """The store: two rooms of ROOM_SIZE avatars, and two more avatars (name -> id and
-    owner token, as "id token") for the delete and edit tests."""
+    """The store: two rooms of ROOM_SIZE avatars, and four more avatars (name -> id and
+    owner token, as "id token") for the delete, edit and manifest tests."""
     data = tmp_path_factory.mktemp("cluster-traffic")
     return (data, *asyncio.run(_seed(data)))
 
@@ -72,7 +72,7 @@ async def _seed(data: Path) -> tuple[list[Room], dict[str, str]]:
     await store.open()
     extra = {}
     try:
-        for name in ("victim", "edited", "manifested"):
+        for name in ("victim", "edited", "manifested", "unannounced"):
             rec, owner_token = await store.create_avatar(
                 name,
                 fitted.files,
@@ -249,6 +249,52 @@ async def test_deleting_an_avatar_ends_its_session_on_another_node(
             why=lambda: report(members, t0),
         )
         print(f"deleted through b: the session on c ended, and left the room, in {took:.2f} s")
+        assert victim.closed == 4404
+    finally:
+        await stop_all(members)
+
+
+async def test_a_deletion_missed_while_cut_off_from_redis_ends_the_session_after(
+    rooms: tuple[Path, list[Room], dict[str, str]], cluster: tuple[RedisServer, list[NodeProcess]]
+) -> None:
+    """Cluster-wide events are at most once: a node cut off from Redis when an avatar is
+    deleted elsewhere never hears of it. Once its pub/sub is back it looks again, in the
+    store, at every avatar it drives: the deleted one's session ends (4404) and leaves.
+    Here the deletion is made in the store alone, so no event is ever sent, and every
+    node's pub/sub connection is then cut (CLIENT KILL TYPE pubsub)."""
+    from mien_server import auth
+    from mien_server.settings import Settings
+    from mien_server.store import Store
+
+    redis, nodes = cluster
+    data, seeded, extra = rooms
+    room = seeded[1]  # avatars 44-45 (no other test uses them), and the unannounced victim
+    victim_id = extra["unannounced"].split()[0]
+    seats = [(room.avatars[44], room.tokens[44]), (room.avatars[45], room.tokens[45])]
+    seats.append((victim_id, auth.sign(SECRET, "join", room.id, [victim_id], ttl_s=600.0)))
+    members: list[Member] = []
+    for i, (node, (avatar, token)) in enumerate(zip(nodes, seats, strict=True)):
+        members.append(await Member(f"u{i}@{node.name}", node.url, token, avatar).start())
+    try:
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
+        victim, rest = members[2], members[:2]
+        store = Store(Settings(data_dir=data, secret=SECRET).db_url())
+        await store.open()
+        try:
+            assert await store.delete_avatar(victim_id)
+        finally:
+            await store.close()
+        await asyncio.sleep(1.0)
+        assert victim.closed is None, "nothing told the nodes yet: the session is still on"
+        redis.command("CLIENT", "KILL", "TYPE", "pubsub")
+        t0 = time.monotonic()
+        took = await wait_until(
+            lambda: victim.closed is not None and all(not m.holds(victim_id) for m in rest),
+            5.0,
+            why=lambda: report(members, t0),
+        )
+        print(f"deleted unannounced: the session ended {took:.2f} s after pub/sub was cut")
         assert victim.closed == 4404
     finally:
         await stop_all(members)
