@@ -197,9 +197,11 @@ def reduce(
         "ws_bytes_per_delivered_update": tot["ws_bytes"] / max(1, tot["updates"]),
         "delivered_fraction": delivered / max(1e-9, tot["sent_messages"] / T * clients_per_room),
         "client_skipped_updates": tot["client_skipped"],
-        "server_cpu_us_per_delivered": cpu * 1e6 / max(1, tot["updates"]) if cpu else None,
-        "server_cpu_percent": 100 * cpu / server["cpu_window_s"] if cpu else None,
-        "server_cpu_cores": cpu / server["cpu_window_s"] if cpu else None,
+        "server_cpu_us_per_delivered": (
+            cpu * 1e6 / max(1, tot["updates"]) if cpu is not None else None
+        ),
+        "server_cpu_percent": 100 * cpu / server["cpu_window_s"] if cpu is not None else None,
+        "server_cpu_cores": cpu / server["cpu_window_s"] if cpu is not None else None,
         "bots_cpu_cores": bots_cpu / T,
         "bot_processes": len(results),
         "latency_ms": {

@@ -585,6 +585,12 @@ def _watch(
         time.sleep(min(0.25, max(0.01, min(t for t in (t_m0, t_m1, end) if t > now) - now)))
     if opts.progress:
         sys.stderr.write("\n")
+    # the bots may all be done before this loop woke at the window's end (a loaded
+    # machine): the window then ends now, not never
+    for i, server in enumerate(servers):
+        if server is not None and cpu0[i] is not None and cpu1[i] is None:
+            with contextlib.suppress(psutil.Error):
+                cpu1[i] = (time.time(), sum(server.cpu_times()[:2]))
     nodes: list[dict[str, Any]] = []
     for i, server in enumerate(servers):
         a, b = cpu0[i], cpu1[i]

@@ -23,6 +23,7 @@ from websockets.exceptions import ConnectionClosed
 
 from mien_loadtest.wire import counter_gaze, gaze_counter
 from mien_protocol.codec import decode, decode_control, encode, encode_control
+from mien_protocol.errors import CloseCode
 from mien_protocol.messages import (
     DEFAULT_FIELDS,
     Delta,
@@ -135,6 +136,21 @@ class Member:
     tasks: list[asyncio.Task[None]] = field(default_factory=list)
 
     async def start(self, timeout: float = 15.0) -> Member:
+        """Join and wait for the first Snapshot. A 1013 (try again later: the node does
+        not know the room's owner yet, or the owner did not answer) is tried again, as
+        the clients do, until ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                return await self._start(max(1.0, deadline - time.monotonic()))
+            except RuntimeError:
+                if self.closed != CloseCode.TRY_AGAIN_LATER or time.monotonic() > deadline:
+                    raise
+            await self.stop()
+            self.closed, self.synced, self.tasks = None, False, []
+            await asyncio.sleep(0.25)
+
+    async def _start(self, timeout: float) -> Member:
         self.ws = await connect(
             f"{self.url}/ws?token={self.token}", open_timeout=timeout, max_queue=None
         )

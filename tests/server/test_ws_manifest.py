@@ -22,7 +22,7 @@ from websockets.asyncio.client import connect
 
 from mien_protocol.codec import decode_control, encode_control
 from mien_protocol.manifest import manifest_url
-from mien_protocol.messages import Hello, Roster, RosterUpdate
+from mien_protocol.messages import Hello, Member, Roster, RosterUpdate
 
 if TYPE_CHECKING:
     from conftest import LiveServer
@@ -46,14 +46,21 @@ def _served_manifest(c: httpx.Client, url: str) -> dict[str, str]:
     return assets
 
 
-async def _roster_update(client: Client, timeout: float = 5.0) -> RosterUpdate:
+async def _roster_update(
+    client: Client, timeout: float = 5.0, naming: str | None = None
+) -> RosterUpdate:
+    """The next RosterUpdate with members (``naming``: the next that names that avatar;
+    presence is paced, so one update may also name a join announced late, the member's
+    own included)."""
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout
     while True:
         raw = await asyncio.wait_for(client.ws.recv(), max(0.01, deadline - loop.time()))
         if isinstance(raw, str):
             msg = decode_control(raw)
-            if isinstance(msg, RosterUpdate) and msg.members:
+            if not isinstance(msg, RosterUpdate) or not msg.members:
+                continue
+            if naming is None or any(m.avatar_id == naming for m in msg.members):
                 return msg
 
 
@@ -73,7 +80,7 @@ def test_v5_members_get_manifests_that_serve_and_v4_members_the_assets_inline(
     async def scenario() -> tuple[Roster, Roster, RosterUpdate]:
         v5 = await join(live_server.ws_url, tok_ann)  # the default version
         v4 = await join(live_server.ws_url, tok_ben, hello=Hello(4, tok_ben))
-        update = await _roster_update(v5)  # ben joined
+        update = await _roster_update(v5, naming=ben["id"])  # ben joined
         viewer = await join(live_server.ws_url, tok_viewer)
         for cl in (v5, v4, viewer):
             await cl.ws.close()
@@ -85,10 +92,11 @@ def test_v5_members_get_manifests_that_serve_and_v4_members_the_assets_inline(
     assert {m.avatar_id: dict(m.assets) for m in old.members} == want
     assert all(m.manifest == "" for m in old.members)
     # the v5 members: a manifest URL each (in the Roster and the RosterUpdate), no assets
-    assert [(m.avatar_id, m.assets) for m in update.members] == [(ben["id"], ())]
+    assert all(m.assets == () and m.manifest for m in update.members), update
     assert update.version == 5
     by_id = {m.avatar_id: m.manifest for m in viewer.members}
-    assert by_id[ben["id"]] == update.members[0].manifest
+    (ben_entry,) = (m for m in update.members if m.avatar_id == ben["id"])
+    assert by_id[ben["id"]] == ben_entry.manifest
     with live_server.client() as c:
         for avatar_id, url in by_id.items():
             assert url == manifest_url(want[avatar_id])
@@ -153,7 +161,7 @@ def test_changed_images_get_a_new_manifest_and_the_old_one_still_serves(
         closed = _inverted(c, eve["assets"]["closed.png"])
     auth = {"Authorization": f"Bearer {eve['owner_token']}"}
 
-    async def scenario() -> tuple[str, RosterUpdate, dict[str, str]]:
+    async def scenario() -> tuple[str, Member, dict[str, str]]:
         driver = await join(live_server.ws_url, tok_eve)
         viewer = await join(live_server.ws_url, tok_viewer)
         (before,) = viewer.roster.members
@@ -164,13 +172,18 @@ def test_changed_images_get_a_new_manifest_and_the_old_one_still_serves(
                 headers=auth,
             )
             assert r.status_code == 200, r.text
-        update = await _roster_update(viewer)
+        # (a join announced late by the paced presence may come first: the edit's is
+        # the update that names eve with another manifest)
+        while True:
+            update = await _roster_update(viewer, naming=eve["id"])
+            (m,) = (m for m in update.members if m.avatar_id == eve["id"])
+            if m.manifest != before.manifest:
+                break
         for cl in (driver, viewer):
             await cl.ws.close()
-        return before.manifest, update, dict(r.json()["assets"])
+        return before.manifest, m, dict(r.json()["assets"])
 
-    old_url, update, now = asyncio.run(scenario())
-    (m,) = update.members
+    old_url, m, now = asyncio.run(scenario())
     assert m.avatar_id == eve["id"] and m.manifest != old_url
     assert m.manifest == manifest_url(now)
     assert now["closed.png"] != eve["assets"]["closed.png"]
