@@ -8,6 +8,7 @@ the viewport, until dismissed; a marker dragged a little is a correction the fit
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -69,16 +70,39 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Any:
         br.close()
 
 
+BOXES = """([m, a]) => [m, a].map((e) => {
+    const r = e.getBoundingClientRect();
+    return {x: r.x, y: r.y, width: r.width, height: r.height};
+})"""
+
+
 def in_view_below(page: Any, msg: Any, anchor: Any) -> None:
-    """``msg`` is visible, wholly inside the viewport and just below ``anchor``."""
+    """``msg`` is visible, wholly inside the viewport and just below ``anchor``. Both boxes
+    are read in one step, once the layout has stopped moving (the page may still be
+    hiding the previous photo: read one at a time, the two boxes came from two layouts)."""
     msg.wait_for(state="visible", timeout=30_000)
     msg.scroll_into_view_if_needed()
-    box, a = msg.bounding_box(), anchor.bounding_box()
+    handles = [msg.element_handle(), anchor.element_handle()]
+    box, a = settled(page, lambda: page.evaluate(BOXES, handles))
     view = page.viewport_size
     # (scrolled into view at the page's bottom edge, its box may end a fraction past it)
     assert box["y"] >= 0 and box["y"] + box["height"] <= view["height"] + 1, (box, view)
     assert box["x"] >= 0 and box["x"] + box["width"] <= view["width"] + 1, (box, view)
     assert 0 <= box["y"] - (a["y"] + a["height"]) < 40, (box, a)
+
+
+def settled(page: Any, read: Callable[[], Any]) -> Any:
+    """What ``read()`` gives once it gave the same four times 50 ms apart (at most 5 s):
+    the page's layout has stopped moving."""
+    last, still = None, 0
+    for _ in range(100):
+        now = read()
+        still = still + 1 if now == last else 0
+        if still >= 3:
+            break
+        last = now
+        page.wait_for_timeout(50)
+    return now
 
 
 def drag_on_photo(page: Any, points: list[tuple[float, float]]) -> None:
@@ -89,14 +113,7 @@ def drag_on_photo(page: Any, points: list[tuple[float, float]]) -> None:
     canvas = page.locator("canvas.photo")
     canvas.scroll_into_view_if_needed()
     page.wait_for_load_state("networkidle")
-    last, still = None, 0
-    for _ in range(100):
-        box = canvas.bounding_box()
-        still = still + 1 if box == last else 0
-        if still >= 3:
-            break
-        last = box
-        page.wait_for_timeout(50)
+    settled(page, canvas.bounding_box)
     width = page.evaluate("document.querySelector('canvas.photo').width")
 
     def at(p: tuple[float, float]) -> tuple[float, float]:
