@@ -84,7 +84,10 @@ async def test_kill_a_follower(seeded: Seeded, redis_server: RedisServer, nodes:
         # the others kept their frames (no stall while the dead node's members went): at
         # least half a tick rate (frames follow changes; four drivers change less than six)
         assert rate_after >= 0.5 * min(rate_before, 30.0)
-        assert all(max_gap(m, t0, t0 + 2.0) < 0.5 for m in rest)
+        # and no long gap: under 1 s (a clean-clone run under -n 3 saw one over 0.5 s; a
+        # stall while the dead node's members went would last until they left, 1-3 s)
+        gaps = [round(max_gap(m, t0, t0 + 2.0), 2) for m in rest]
+        assert max(gaps) < 1.0, gaps
         clean(rest)
     finally:
         await stop_all(members)
