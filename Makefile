@@ -28,11 +28,14 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-# three workers: the suite mostly waits on real servers and sockets (tests/conftest.py)
+# three workers: the suite mostly waits on real servers and sockets (tests/conftest.py);
+# then the tests that time frames and rates, alone, each failure run once more (a clean-clone
+# run saw three of them fail together, mid-phase, on a machine busy for a few seconds, and
+# all pass when run again at once: a slow path fails both times)
 PYTEST_WORKERS ?= 3
 pytest: $(STAMP)
 	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist loadgroup -m 'not timing'
-	$(BIN)/pytest -q -m timing
+	$(BIN)/pytest -q -m timing --reruns 1
 
 nodetest:
 	@if [ -d client_web/test ]; then node --test client_web/test/; else echo "no client_web tests yet"; fi
