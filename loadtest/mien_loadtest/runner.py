@@ -229,13 +229,19 @@ def spawn_server(
         log.close()
 
 
-def server_pid(port: int) -> int | None:
-    """The pid listening on 127.0.0.1:port, if this user may see it."""
-    with contextlib.suppress(psutil.Error):
-        for c in psutil.net_connections(kind="tcp"):
-            if c.laddr and c.laddr.port == port and c.status == psutil.CONN_LISTEN:
-                pid: int | None = c.pid
-                return pid
+def server_pid(port: int, tries: int = 5) -> int | None:
+    """The pid listening on 127.0.0.1:port, if this user may see it. The scan of every
+    process's sockets fails as a whole when a process ends during it (a busy machine),
+    so a failed scan is tried again."""
+    for _ in range(tries):
+        try:
+            for c in psutil.net_connections(kind="tcp"):
+                if c.laddr and c.laddr.port == port and c.status == psutil.CONN_LISTEN:
+                    pid: int | None = c.pid
+                    return pid
+            return None
+        except psutil.Error:
+            time.sleep(0.05)
     return None
 
 

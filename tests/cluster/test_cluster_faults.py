@@ -130,7 +130,9 @@ async def test_redis_restart(seeded: Seeded, redis_server: RedisServer, nodes: l
         await asyncio.sleep(0.5)
         await asyncio.to_thread(redis_server.start)
         t0 = time.monotonic()
-        took = await wait_until(lambda: in_sync(members, t0), SYNC_BOUND_S + 3)
+        took = await wait_until(
+            lambda: in_sync(members, t0), SYNC_BOUND_S + 3, why=lambda: report(members, t0)
+        )
         print(f"redis restart: members in sync {took:.2f} s after Redis was back")
         assert took <= SYNC_BOUND_S
         assert owner_of(redis_server, room) in {"a", "b", "c"}  # the lease was rewritten
