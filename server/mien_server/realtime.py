@@ -28,7 +28,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Coroutine, Hashable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qs, urlsplit
@@ -723,15 +723,12 @@ class Realtime:
         """Close every joined connection whose (room id, token claims) ``match``es with
         ``code`` and ``reason``; its session leaves the room as on any close."""
         ended = 0
-        loop = asyncio.get_running_loop()
         for conn, (room_id, claims) in list(self.claims_of.items()):
             if conn.closed or not match(room_id, claims):
                 continue
             ended += 1
             self.count_close(code)
-            task = loop.create_task(self.refuse(conn, Refusal(code, reason)))
-            self._ending.add(task)
-            task.add_done_callback(self._ending.discard)
+            self._background(self.refuse(conn, Refusal(code, reason)))
         return ended
 
     async def _watch_revocations(self) -> None:
@@ -884,9 +881,7 @@ class Realtime:
         """(cluster) tell every other node: ``on_cluster_event`` there."""
         if self.cluster is None:
             return
-        task = asyncio.get_running_loop().create_task(self.cluster.broadcast(event))
-        self._ending.add(task)
-        task.add_done_callback(self._ending.discard)
+        self._background(self.cluster.broadcast(event))
 
     def end_avatar_everywhere(self, avatar_id: str, code: CloseCode, reason: str) -> int:
         """``end_avatar`` here, and on every other node of the cluster (its driver may be
@@ -908,7 +903,12 @@ class Realtime:
         """(cluster) After this node was cut off from Redis: the cluster-wide events it
         may have missed (an avatar deleted, its files changed, on another node) are read
         again from the store for every avatar driven here (``_recheck``)."""
-        task = asyncio.get_running_loop().create_task(self._recheck())
+        self._background(self._recheck())
+
+    def _background(self, coro: Coroutine[Any, Any, None]) -> None:
+        """Run ``coro`` on its own, held in ``_ending`` until it is done (so it is not
+        collected half way, and stop() can wait for it)."""
+        task = asyncio.get_running_loop().create_task(coro)
         self._ending.add(task)
         task.add_done_callback(self._ending.discard)
 
