@@ -467,6 +467,9 @@ class ClusterRoom:
         self.up_ctl: dict[str, Any] = {}
         self.frame_at = -1e9
         self.owner_gap = rr.tick
+        # the client epoch of the owner's frames, as this follower last passed them on:
+        # a takeover must not pick it again (the members hold it)
+        self.owner_epoch = 0
         self.up_at = -1e9
         self.hop = 0.001  # (follower) Redis round trip, smoothed (_send_up): uplink timing
         self.kick = asyncio.Event()
@@ -535,8 +538,7 @@ class ClusterRoom:
         self.ctl = {}
         self.latency_remote.clear()
         self.room_latency = {}
-        old = room.epoch
-        room.reset(_new_epoch(old))
+        room.reset(_new_epoch(room.epoch, self.owner_epoch))
         self._reseat(own=True)
         self.node.want(self.ch_down.encode(), None)
         self.node.want(self.ch_up.encode(), self, UP)
@@ -929,7 +931,7 @@ class ClusterRoom:
     def on_down(self, data: bytes) -> None:
         if self.owner or self.closed:
             return
-        _, token, n, _epoch, _seq, gap_us = _DOWN.unpack_from(data, 0)
+        _, token, n, epoch, _seq, gap_us = _DOWN.unpack_from(data, 0)
         if token in self.retired:
             return  # a stale owner's message: never applied
         if token != self.token:
@@ -940,6 +942,7 @@ class ClusterRoom:
             log.warning("cluster: room %s: message %d after %d; resyncing", self.id, n, self.n)
             self.send_sync()
         self.n = n
+        self.owner_epoch = epoch
         self.frame_at = self.loop.time()
         self.owner_gap = gap_us / 1e6 or self.rr.tick
         self.kick.set()
@@ -1280,10 +1283,11 @@ def _is_snapshot(p: Payload) -> bool:
     return isinstance(p, bytes) and p[:1] == b"\x01"  # MessageKind.SNAPSHOT (SPEC.md 5)
 
 
-def _new_epoch(old: int) -> int:
-    """A client epoch (1..127, one varint byte) other than ``old``."""
-    e = random.randrange(1, 127)
-    return e + 1 if e >= old else e
+def _new_epoch(*old: int) -> int:
+    """A client epoch (1..127, one varint byte) that is none of ``old``: the room's own
+    and, on a takeover, the one the previous owner's frames carried, which the members
+    still hold (a follower's own Room never sees it)."""
+    return random.choice([e for e in range(1, 128) if e not in old])
 
 
 def now_ms() -> int:
