@@ -4,7 +4,13 @@ and against the naive design (every node publishes every update, MIEN_CLUSTER_DE
 in the same run.
 
     .venv/bin/python bench/cluster_bench.py [--n 30] [--seconds 5] [--sweep 50 100 200]
-        [--no-naive] [--no-faults]
+        [--no-naive] [--no-faults] [--no-rates]
+
+Rows: one node at its default frame rate (up to 90 frames a second) and at the cluster's
+(one frame a tick); three nodes, the owner design, at its default (one frame a tick, one
+frame publish each: MIEN_CLUSTER_FRAME_HZ unset) and at one node's rate
+(MIEN_CLUSTER_FRAME_HZ=90); three nodes, every node publishing. The latency goal compares
+rows of the same frame rate.
 
 Every member drives its avatar at 30 Hz. Six probe members (two per node; on one node all
 six are there) track each other's counters, so each (sender node, receiver node) pair
@@ -56,6 +62,7 @@ PROBES = 6  # two per node (in the one-node run, all six there)
 # every member connects from 127.0.0.1: lift the per-address cap (64 by default); and the
 # room cap (255 by default) for the sweep
 LIMITS = {"max_connections_per_client": "100000", "max_members_per_room": "2000"}
+TICK_HZ = 30.0  # the members' sampling rate (Settings.tick_hz)
 PROBE_SLOTS = 16  # the probes join first, so they hold the lowest slots (checked)
 
 
@@ -297,16 +304,31 @@ async def measure(
         frames = max(1, len(probes[0].frames) - f0)
         same: list[float] = []
         cross: list[float] = []
+        on_owner: list[float] = []  # both probes on the owner node: no Redis hop at all
+        paths: dict[str, list[float]] = {}  # sender's role -> receiver's role, across nodes
         for p in probes:
-            for q in p.peers:
-                (same if q.url == p.url else cross).extend(p.samples.get(q.name, []))
+            for q in p.peers:  # q sent, p received
+                got = p.samples.get(q.name, [])
+                (same if q.url == p.url else cross).extend(got)
+                if q.url == p.url == owner.url:
+                    on_owner.extend(got)
+                elif q.url != p.url:
+                    path = (
+                        ("owner" if q.url == owner.url else "follower")
+                        + " -> "
+                        + ("owner" if p.url == owner.url else "follower")
+                    )
+                    paths.setdefault(path, []).extend(got)
         out = {
             "label": label,
             "n": n,
             "same_p50": pct(same, 0.5),
             "same_p99": pct(same, 0.99),
+            "owner_p50": pct(on_owner, 0.5),
+            "owner_p99": pct(on_owner, 0.99),
             "cross_p50": pct(cross, 0.5),
             "cross_p99": pct(cross, 0.99),
+            "paths": {k: (pct(v, 0.5), pct(v, 0.99)) for k, v in sorted(paths.items())},
             "fps": min(p.rate(t0, t1) for p in probes),
             "owner_cpu_ms_per_frame": (c1 - c0) / frames * 1000,
             "publishes_per_frame": (r1[0] - r0[0]) / frames,
@@ -357,12 +379,21 @@ async def failover(nodes: list[NodeProcess], room: Room, redis: RedisServer) -> 
 def show(r: dict[str, Any]) -> None:
     print(
         f"  {r['label']:<26} N={r['n']:<4} latency same node p50/p99 "
-        f"{r['same_p50']:6.1f}/{r['same_p99']:6.1f} ms, across nodes "
-        f"{r['cross_p50']:6.1f}/{r['cross_p99']:6.1f} ms; {r['fps']:5.1f} frames/s; "
+        f"{r['same_p50']:6.1f}/{r['same_p99']:6.1f} ms (on the owner "
+        f"{r['owner_p50']:6.1f}/{r['owner_p99']:6.1f}), across nodes "
+        f"{r['cross_p50']:6.1f}/{r['cross_p99']:6.1f} ms; {r['fps']:5.1f} frames/s "
+        f"({r['fps'] / TICK_HZ:.2f} a tick); "
         f"owner CPU {r['owner_cpu_ms_per_frame']:5.2f} ms/frame; Redis "
         f"{r['publishes_per_frame']:6.1f} publishes, {r['kb_in_per_frame']:6.2f} kB in, "
         f"{r['kb_out_per_frame']:6.2f} kB out per frame; stale frames {r['stale']}"
     )
+    if r.get("paths"):
+        print(
+            "  "
+            + " " * 26
+            + " across nodes by path, p50/p99: "
+            + "; ".join(f"{k} {a:.1f}/{b:.1f} ms" for k, (a, b) in r["paths"].items())
+        )
     print(
         "  "
         + " " * 26
@@ -378,6 +409,12 @@ async def main() -> None:
     ap.add_argument("--sweep", type=int, nargs="*", default=[], help="N values for saturation")
     ap.add_argument("--no-naive", action="store_true")
     ap.add_argument("--no-faults", action="store_true")
+    ap.add_argument(
+        "--no-rates",
+        action="store_true",
+        help="skip the two rows that swap frame rates (one node at the cluster's, three "
+        "nodes at one node's)",
+    )
     args = ap.parse_args()
     if args.n < PROBES or any(n < PROBES for n in args.sweep):
         ap.error(f"N must be at least {PROBES} (the probes)")
@@ -386,29 +423,45 @@ async def main() -> None:
         work = Path(tmp)
         data = work / "data"
         runs = 4 + len(args.sweep)
-        rooms = await seed_store(data, SECRET, runs, top, top, 1000)
+        rooms = await seed_store(data, SECRET, runs + 2, top, top, 1000)
+        spare = rooms[runs:]  # the two frame-rate rows
         redis = RedisServer(free_port(), work).start()
         print(f"cluster bench: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
         results = []
         try:
-            nodes = start_nodes(["solo"], data, "", work, **LIMITS)
-            try:
-                solo = await measure("one node", nodes, rooms[0], args.n, args.seconds, None)
-                results.append(solo)
-            finally:
-                for nd in nodes:
-                    nd.stop()
-            designs = [("owner", "3 nodes, owner design")]
+            # one node at its default rate (up to 90 frames a second), then at the
+            # cluster's (one frame a tick, MIEN_CLUSTER_FRAME_HZ unset: tick_hz)
+            solos = [("one node", rooms[0], {})]
+            if not args.no_rates:
+                solos.append(
+                    (f"one node, {TICK_HZ:.0f} frames/s", spare[0], {"max_frame_hz": str(TICK_HZ)})
+                )
+            for label, room, extra in solos:
+                nodes = start_nodes(["solo"], data, "", work, **LIMITS, **extra)
+                try:
+                    results.append(await measure(label, nodes, room, args.n, args.seconds, None))
+                finally:
+                    for nd in nodes:
+                        nd.stop()
+            designs = [("owner", "3 nodes, owner design", rooms[1], {})]
+            if not args.no_rates:
+                designs.append(
+                    ("owner", "3 nodes, up to 90 frames/s", spare[1], {"cluster_frame_hz": "90"})
+                )
             if not args.no_naive:
-                designs.append(("naive", "3 nodes, every node pubs"))
-            for i, (design, label) in enumerate(designs):
+                designs.append(("naive", "3 nodes, every node pubs", rooms[2], {}))
+            for design, label, room, extra in designs:
                 nodes = start_nodes(
-                    ["a", "b", "c"], data, redis.url, work, cluster_design=design, **LIMITS
+                    ["a", "b", "c"],
+                    data,
+                    redis.url,
+                    work,
+                    cluster_design=design,
+                    **LIMITS,
+                    **extra,
                 )
                 try:
-                    results.append(
-                        await measure(label, nodes, rooms[1 + i], args.n, args.seconds, redis)
-                    )
+                    results.append(await measure(label, nodes, room, args.n, args.seconds, redis))
                 finally:
                     for nd in nodes:
                         nd.stop()

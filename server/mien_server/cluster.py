@@ -63,11 +63,20 @@ HEARTBEAT_S = 0.5  # each node writes its members' presence this often
 CHECK_S = 0.25  # the owner drops expired remote members this often
 RENEW_S = 1.0  # the owner renews its lease this often
 UP_DELAY_S = 0.002  # a follower's change waits at most this for others to share its uplink
-# a follower sends its uplink this long before the owner's next frame is due (so changes
-# made on another node make the owner's next frame, as local ones do)
-UP_MARGIN_S = 0.003
+# a follower aims its uplink to reach the owner this long before the owner's next frame
+# is due (so changes made on another node make the owner's next frame, as local ones do).
+# None: the owner waits for an uplink it expects (UP_WAIT_S), so one aimed at the due
+# time costs at most that wait, where a margin costs every follower's change its length
+# (3 ms gave a follower's changes +5.2-5.4 ms at p99 over the owner's, 0 gave +0.3-5.3;
+# docs/PERFORMANCE.md "Rooms across nodes")
+UP_MARGIN_S = 0.0
+# the owner's frame waits at most this for an uplink it expects (a node that sent one for
+# the previous frame and none yet for this): a change on another node that left a little
+# late still makes the frame its node timed it for, instead of the next, a tick later
+UP_WAIT_S = 0.004
 JOIN_TIMEOUT_S = 3.0  # a member joining on a follower waits this long for the owner
 SYNC_RETRY_S = 1.0  # a follower whose members are still not caught up syncs again
+UNSENT_MAX = 10_000  # events held back while Redis is away (a few hundred bytes each)
 STALL_S = 0.25  # a presence check that took longer saw a stalled Redis: not judged
 
 TAKEN_OVER = "avatar taken over by a newer connection"
@@ -134,6 +143,7 @@ class Runtime(Protocol):
     rt: Any  # the Realtime: count_close(code), drop_if_empty(runtime), manifests
     tick: float
     gap: float
+    last_due: float  # when its last frame was due (the grid the next one keeps to)
     first_change: float | None
     dirty: asyncio.Event
     n_in: int
@@ -263,6 +273,9 @@ class Node:
         self.on_event: Callable[[dict[str, Any]], None] | None = None
         # called after pub/sub came back: events sent meanwhile (mien:events) are lost
         self.on_reconnect: Callable[[], None] | None = None
+        # events this node could not publish, oldest first, and the task that sends them
+        self.unsent: deque[bytes] = deque(maxlen=UNSENT_MAX)
+        self.resender: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
         self.tasks = [
@@ -273,6 +286,10 @@ class Node:
     async def stop(self) -> None:
         for cr in list(self.rooms.values()):
             await cr.release()
+        if self.resender is not None:
+            self.tasks.append(self.resender)
+            if self.unsent:
+                log.warning("cluster: stopping with %d events unsent", len(self.unsent))
         for t in self.tasks:
             t.cancel()
         for t in self.tasks:
@@ -374,14 +391,36 @@ class Node:
                 log.exception("cluster: event %r failed", event)
 
     async def broadcast(self, event: dict[str, Any]) -> None:
-        """Tell every other node (``on_event`` there). At most once, as all pub/sub: a
-        node cut off from Redis at that moment misses it, and looks again at what it
-        holds when it is back (``on_reconnect``: Realtime.recheck_avatars)."""
+        """Tell every other node (``on_event`` there). Pub/sub is at most once: a node cut
+        off from Redis at that moment misses it, and looks again at what it holds when it
+        is back (``on_reconnect``: Realtime.recheck_avatars). An event this node could
+        not publish (Redis paused, restarting, unreachable) is kept and sent again until
+        it goes (``_resend``): the other nodes may never lose their own connection, so
+        nothing else would tell them. Events are idempotent (end an avatar's sessions,
+        announce its files), so one sent twice does no harm."""
         data = json.dumps({**event, "node": self.name}).encode()
         try:
             await self.publish(EVENTS, data)
         except (RedisError, OSError) as exc:
-            log.warning("cluster: event not sent (%s): %s", exc, event)
+            log.warning("cluster: event not sent (%s); kept to send again: %s", exc, event)
+            if len(self.unsent) == self.unsent.maxlen:
+                log.error("cluster: %d events unsent; the oldest is dropped", len(self.unsent))
+            self.unsent.append(data)
+            if self.resender is None or self.resender.done():
+                self.resender = asyncio.create_task(self._resend(), name="mien-cluster-resend")
+
+    async def _resend(self) -> None:
+        backoff = 0.1
+        while self.unsent:
+            await asyncio.sleep(backoff)
+            try:
+                await self.publish(EVENTS, self.unsent[0])
+            except (RedisError, OSError):
+                backoff = min(1.0, backoff * 2)
+                continue
+            self.unsent.popleft()
+            backoff = 0.1
+            log.info("cluster: an event held back is sent (%d left)", len(self.unsent))
 
     async def publish(self, channel: str, data: bytes) -> int:
         n = int(await self.redis.publish(channel, data))
@@ -454,6 +493,11 @@ class ClusterRoom:
         self.remotes: dict[RemoteKey, float] = {}
         self.ctl: dict[str, Any] = {}
         self.hello = False
+        # owner: the nodes whose uplink with changes came since the last frame, and those
+        # that sent one for it (expected again: wait_uplinks)
+        self.up_since: set[str] = set()
+        self.up_before: set[str] = set()
+        self.up_came = asyncio.Event()
         # owner: the v4 Latency figures each follower sent (node -> slot -> ms), and
         # whether the next report goes down whole (a node registered members: it may hold
         # none of it)
@@ -470,6 +514,8 @@ class ClusterRoom:
         # the client epoch of the owner's frames, as this follower last passed them on:
         # a takeover must not pick it again (the members hold it)
         self.owner_epoch = 0
+        # (follower) when the owner's next frame is due, from when its last went
+        self.owner_due = rr.tick
         self.up_at = -1e9
         self.hop = 0.001  # (follower) Redis round trip, smoothed (_send_up): uplink timing
         self.kick = asyncio.Event()
@@ -538,6 +584,8 @@ class ClusterRoom:
         self.ctl = {}
         self.latency_remote.clear()
         self.room_latency = {}
+        self.up_since.clear()
+        self.up_before.clear()
         room.reset(_new_epoch(room.epoch, self.owner_epoch))
         self._reseat(own=True)
         self.node.want(self.ch_down.encode(), None)
@@ -852,9 +900,11 @@ class ClusterRoom:
         change, but timed to reach the owner just before its next frame, and at most one
         uplink per owner frame."""
         gap = self.owner_gap
-        # frame_at is when the owner's frame reached us, a Redis hop after it went, and
-        # the uplink takes another: aim that much earlier (at most half a gap)
-        target = self.frame_at + gap - min(gap / 2, UP_MARGIN_S + 2 * self.hop)
+        # the owner's next frame is due ``owner_due`` after its last went (on its grid: a
+        # frame it sent late, waiting for an uplink or busy, does not move the next one);
+        # frame_at is when that frame reached us, a Redis hop after it went, and the
+        # uplink takes another: aim that much earlier (at most half a gap)
+        target = self.frame_at + self.owner_due - min(gap / 2, UP_MARGIN_S + 2 * self.hop)
         if self.up_at > self.frame_at:  # sent since the last frame: wait for the next
             target += gap
         if self.up_ctl:
@@ -948,6 +998,8 @@ class ClusterRoom:
         self.kick.set()
         payloads, pos = _read_blobs(data, _DOWN.size)
         ctl: dict[str, Any] = json.loads(data[pos:]) if pos < len(data) else {}
+        due = ctl.get("due")  # us from this frame to the owner's next (older owners: none)
+        self.owner_due = due / 1e6 if isinstance(due, int) and due >= 0 else self.owner_gap
         for mid, seats in ctl.get("seated", {}).items():
             local = self.by_mid.get(mid)
             if local is None:
@@ -1071,6 +1123,9 @@ class ClusterRoom:
                 merged += 1
             pos += size
         rr.n_in += len(data)
+        if merged:
+            self.up_since.add(node)
+            self.up_came.set()
         if merged or ctl:
             rr.changed_at(self.loop.time() - age_us / 1e6)
 
@@ -1128,6 +1183,20 @@ class ClusterRoom:
     def busy(self) -> bool:
         return self.sending is not None and not self.sending.done()
 
+    async def wait_uplinks(self) -> None:
+        """(owner, a frame due) wait UP_WAIT_S at most for the uplinks of the nodes that
+        sent one for the previous frame and none yet for this one."""
+        loop = self.loop
+        deadline = loop.time() + UP_WAIT_S
+        while self.owner and not self.up_before <= self.up_since:
+            wait = deadline - loop.time()
+            if wait <= 0:
+                return
+            self.up_came.clear()
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(wait):
+                    await self.up_came.wait()
+
     async def wait_sent(self) -> None:
         if self.sending is not None and not self.sending.done():
             await asyncio.wait([self.sending])
@@ -1135,6 +1204,8 @@ class ClusterRoom:
     def deliver_remote(self, flush: Any) -> None:
         """(owner) after a flush: the frame for the versions our remote members speak,
         their catch-ups, and what nodes must know, in one fenced publish."""
+        if flush is not None:  # a frame went: who sent for it is expected for the next
+            self.up_before, self.up_since = self.up_since, set()
         room = self.rr.room
         members = room.members
         route = room.route
@@ -1173,6 +1244,9 @@ class ClusterRoom:
             ctl["cu"] = cu
         if not ctl and not self.hello:
             return
+        if flush is not None:  # when the next frame is due, for the followers' uplinks
+            rr = self.rr
+            ctl["due"] = int(max(0.0, rr.last_due + rr.gap - self.loop.time()) * 1e6)
         self.hello = False
         self.n += 1
         seq = flush.seq if flush is not None else room.seq

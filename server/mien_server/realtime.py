@@ -315,6 +315,9 @@ class RoomRuntime:
         self.unsubscribe = rt.backplane.subscribe(rt.node, info.id, self.on_remote)
         # the room's share of the cluster (MIEN_REDIS_URL; cluster.py), None on one node
         self.link: ClusterRoom | None = None if rt.cluster is None else rt.cluster.attach(self)
+        if self.link is not None:  # each frame is a Redis publish: one a tick unless set
+            hz = min(s.max_frame_hz, s.cluster_frame_hz or s.tick_hz)
+            self.fastest = self.min_gap = self.gap = 1.0 / hz
         self.task = asyncio.create_task(self.run(), name=f"mien-room-{info.id}")
 
     def sync_metrics(self) -> None:
@@ -373,6 +376,8 @@ class RoomRuntime:
                 self.gap = min(self.max_gap, self.gap * 1.25)
             elif self.gap > self.min_gap:
                 self.gap = max(self.min_gap, self.gap / 1.05)
+            if link is not None and link.owner:  # changes on their way from other nodes
+                await link.wait_uplinks()
             self.dirty.clear()
             # a big room: members x frames/s within max_writes, at least one frame a tick
             members = len(self.room.members)

@@ -80,6 +80,12 @@ class Settings(BaseSettings):
     # node serves its rooms alone. Every node of a cluster shares the store and secret.
     redis_url: str | None = None
     node_name: str | None = None  # this node's name in Redis; default host-pid-random
+    # the most frames a room of a cluster sends per second, each one Redis publish (and
+    # one uplink from each other node): unset, tick_hz, one publish per tick. Frames
+    # then wait up to a tick (p50 about 28 ms against 12 ms at one node's max_frame_hz);
+    # set it to max_frame_hz for one node's latency at 2-3 publishes a tick
+    # (docs/PERFORMANCE.md "Rooms across nodes")
+    cluster_frame_hz: float | None = Field(default=None, gt=0)
     cluster_lease_s: float = Field(default=2.0, gt=0.5)  # a room owner's lease (renewed 1/s)
     presence_ttl_s: float = Field(default=1.5, gt=0.5)  # a member of a dead node leaves then
     # "owner" (the design); "naive": every node publishes every update (bench only)

@@ -17,7 +17,7 @@ from mien_server import auth
 from mien_server.settings import Settings
 from mien_server.store import Store
 
-ROOMS = 8  # one per test that needs a room of its own
+ROOMS = 9  # one per test that needs a room of its own
 SMALL_MAX = 3  # members of the small room (the room-full test)
 
 

@@ -51,7 +51,7 @@ LIMITS = {"max_connections_per_client": "1000"}
 
 @pytest.fixture(scope="module")
 def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Room], dict[str, str]]:
-    """The store: two rooms of ROOM_SIZE avatars, and four more avatars (name -> id and
+    """The store: two rooms of ROOM_SIZE avatars, and five more avatars (name -> id and
     owner token, as "id token") for the delete, edit and manifest tests."""
     data = tmp_path_factory.mktemp("cluster-traffic")
     return (data, *asyncio.run(_seed(data)))
@@ -72,7 +72,7 @@ async def _seed(data: Path) -> tuple[list[Room], dict[str, str]]:
     await store.open()
     extra = {}
     try:
-        for name in ("victim", "edited", "manifested", "unannounced"):
+        for name in ("victim", "edited", "manifested", "unannounced", "held"):
             rec, owner_token = await store.create_avatar(
                 name,
                 fitted.files,
@@ -296,6 +296,53 @@ async def test_a_deletion_missed_while_cut_off_from_redis_ends_the_session_after
         )
         print(f"deleted unannounced: the session ended {took:.2f} s after pub/sub was cut")
         assert victim.closed == 4404
+    finally:
+        await stop_all(members)
+
+
+async def test_a_deletion_event_redis_could_not_take_is_sent_when_it_can(
+    rooms: tuple[Path, list[Room], dict[str, str]], cluster: tuple[RedisServer, list[NodeProcess]]
+) -> None:
+    """The node that deletes an avatar cannot publish the event (Redis paused for writes
+    past the client's 4 s timeout, ``CLIENT PAUSE 5000 WRITE``) while every other node
+    keeps its pub/sub connection, so no reconnect recheck would ever run. The node keeps
+    the event and sends it once Redis takes it: the session on the third node ends
+    (4404). Before, the event was dropped with a warning and the session stayed on."""
+    import httpx
+
+    from mien_server import auth
+
+    redis, nodes = cluster
+    _, seeded, extra = rooms
+    room = seeded[1]  # avatars 46-47 (no other test uses them), and the held victim
+    victim_id, owner_token = extra["held"].split()
+    seats = [(room.avatars[46], room.tokens[46]), (room.avatars[47], room.tokens[47])]
+    seats.append((victim_id, auth.sign(SECRET, "join", room.id, [victim_id], ttl_s=600.0)))
+    members: list[Member] = []
+    for i, (node, (avatar, token)) in enumerate(zip(nodes, seats, strict=True)):
+        members.append(await Member(f"h{i}@{node.name}", node.url, token, avatar).start())
+    try:
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
+        victim, rest = members[2], members[:2]  # the victim on node c, deleted through node b
+        redis.command("CLIENT", "PAUSE", "5000", "WRITE")
+        t0 = time.monotonic()
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[1].port}") as client:
+            r = await client.delete(
+                f"/api/avatars/{victim_id}", headers={"Authorization": f"Bearer {owner_token}"}
+            )
+        assert r.status_code == 204, r.text
+        took = await wait_until(
+            lambda: victim.closed is not None and all(not m.holds(victim_id) for m in rest),
+            12.0,
+            why=lambda: report(members, t0),
+        )
+        print(f"deleted while Redis was paused: the session on c ended {took:.2f} s after")
+        assert victim.closed == 4404
+        assert took >= 4.0, "the pause held the event back"
+        # and the room goes on for the others once Redis is back
+        t1 = time.monotonic()
+        await wait_until(lambda: in_sync(rest, t1), 5, why=lambda: report(rest, t1))
     finally:
         await stop_all(members)
 
