@@ -229,19 +229,25 @@ def spawn_server(
         log.close()
 
 
-def server_pid(port: int, tries: int = 5) -> int | None:
+def server_pid(port: int, tries: int = 10) -> int | None:
     """The pid listening on 127.0.0.1:port, if this user may see it. The scan of every
     process's sockets fails as a whole when a process ends during it (a busy machine),
-    so a failed scan is tried again."""
+    and a socket whose owner it could not read comes back without a pid; either way the
+    scan is tried again (a clean-clone run of a17c98d got no pid, and no server CPU, for
+    a peer that was listening)."""
     for _ in range(tries):
         try:
-            for c in psutil.net_connections(kind="tcp"):
-                if c.laddr and c.laddr.port == port and c.status == psutil.CONN_LISTEN:
-                    pid: int | None = c.pid
-                    return pid
-            return None
+            found = [
+                c.pid
+                for c in psutil.net_connections(kind="tcp")
+                if c.laddr and c.laddr.port == port and c.status == psutil.CONN_LISTEN
+            ]
         except psutil.Error:
-            time.sleep(0.05)
+            found = [None]
+        pid = next((p for p in found if p is not None), None)
+        if pid is not None or not found:
+            return pid
+        time.sleep(0.1)
     return None
 
 

@@ -218,38 +218,63 @@ async def test_a_stalled_reader_on_a_follower_costs_its_neighbours_nothing(
         await stop_all(members)
 
 
+async def three_with_victim(
+    room: Room, first: int, victim_id: str, nodes: list[NodeProcess], prefix: str
+) -> list[Member]:
+    """Members on nodes a, b, c: avatars ``first`` and ``first + 1`` of ``room``, then the
+    victim avatar (a join token of its own) on c; returned once all are in sync."""
+    from mien_server import auth
+
+    seats = [(room.avatars[first + k], room.tokens[first + k]) for k in range(2)]
+    seats.append((victim_id, auth.sign(SECRET, "join", room.id, [victim_id], ttl_s=600.0)))
+    members: list[Member] = []
+    try:
+        for i, (node, (avatar, token)) in enumerate(zip(nodes, seats, strict=True)):
+            member = Member(f"{prefix}{i}@{node.name}", node.url, token, avatar)
+            members.append(await member.start())
+        since = time.monotonic()
+        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
+    except BaseException:
+        await stop_all(members)
+        raise
+    return members
+
+
+async def delete_through_b(
+    nodes: list[NodeProcess], victim_id: str, owner_token: str, members: list[Member], bound: float
+) -> float:
+    """DELETE the victim avatar through node b's REST API; wait (at most ``bound`` s)
+    until its session (``members[2]``, on c) ended and the others no longer hold it.
+    Returns the seconds from the request."""
+    import httpx
+
+    victim, rest = members[2], members[:2]
+    t0 = time.monotonic()
+    async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[1].port}") as client:
+        r = await client.delete(
+            f"/api/avatars/{victim_id}", headers={"Authorization": f"Bearer {owner_token}"}
+        )
+    assert r.status_code == 204, r.text
+    await wait_until(
+        lambda: victim.closed is not None and all(not m.holds(victim_id) for m in rest),
+        bound,
+        why=lambda: report(members, t0),
+    )
+    return time.monotonic() - t0
+
+
 async def test_deleting_an_avatar_ends_its_session_on_another_node(
     rooms: tuple[Path, list[Room], dict[str, str]], cluster: tuple[RedisServer, list[NodeProcess]]
 ) -> None:
-    import httpx
-
-    from mien_server import auth
 
     _, nodes = cluster
     room = rooms[1][1]  # avatars 40-41 (the stalled-reader test uses 0-6), and the victim
     victim_id, owner_token = rooms[2]["victim"].split()
-    seats = [(room.avatars[40], room.tokens[40]), (room.avatars[41], room.tokens[41])]
-    seats.append((victim_id, auth.sign(SECRET, "join", room.id, [victim_id], ttl_s=600.0)))
-    members: list[Member] = []
-    for i, (node, (avatar, token)) in enumerate(zip(nodes, seats, strict=True)):  # one per node
-        members.append(await Member(f"m{i}@{node.name}", node.url, token, avatar).start())
+    members = await three_with_victim(room, 40, victim_id, nodes, "m")
     try:
-        since = time.monotonic()
-        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
-        victim, rest = members[2], members[:2]  # the victim on node c, deleted through node b
-        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[1].port}") as client:
-            r = await client.delete(
-                f"/api/avatars/{victim_id}", headers={"Authorization": f"Bearer {owner_token}"}
-            )
-        assert r.status_code == 204, r.text
-        t0 = time.monotonic()
-        took = await wait_until(
-            lambda: victim.closed is not None and all(not m.holds(victim_id) for m in rest),
-            3.0,
-            why=lambda: report(members, t0),
-        )
+        took = await delete_through_b(nodes, victim_id, owner_token, members, 3.0)
         print(f"deleted through b: the session on c ended, and left the room, in {took:.2f} s")
-        assert victim.closed == 4404
+        assert members[2].closed == 4404
     finally:
         await stop_all(members)
 
@@ -262,7 +287,6 @@ async def test_a_deletion_missed_while_cut_off_from_redis_ends_the_session_after
     store, at every avatar it drives: the deleted one's session ends (4404) and leaves.
     Here the deletion is made in the store alone, so no event is ever sent, and every
     node's pub/sub connection is then cut (CLIENT KILL TYPE pubsub)."""
-    from mien_server import auth
     from mien_server.settings import Settings
     from mien_server.store import Store
 
@@ -270,14 +294,8 @@ async def test_a_deletion_missed_while_cut_off_from_redis_ends_the_session_after
     data, seeded, extra = rooms
     room = seeded[1]  # avatars 44-45 (no other test uses them), and the unannounced victim
     victim_id = extra["unannounced"].split()[0]
-    seats = [(room.avatars[44], room.tokens[44]), (room.avatars[45], room.tokens[45])]
-    seats.append((victim_id, auth.sign(SECRET, "join", room.id, [victim_id], ttl_s=600.0)))
-    members: list[Member] = []
-    for i, (node, (avatar, token)) in enumerate(zip(nodes, seats, strict=True)):
-        members.append(await Member(f"u{i}@{node.name}", node.url, token, avatar).start())
+    members = await three_with_victim(room, 44, victim_id, nodes, "u")
     try:
-        since = time.monotonic()
-        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
         victim, rest = members[2], members[:2]
         store = Store(Settings(data_dir=data, secret=SECRET).db_url())
         await store.open()
@@ -308,40 +326,20 @@ async def test_a_deletion_event_redis_could_not_take_is_sent_when_it_can(
     keeps its pub/sub connection, so no reconnect recheck would ever run. The node keeps
     the event and sends it once Redis takes it: the session on the third node ends
     (4404). Before, the event was dropped with a warning and the session stayed on."""
-    import httpx
-
-    from mien_server import auth
 
     redis, nodes = cluster
     _, seeded, extra = rooms
     room = seeded[1]  # avatars 46-47 (no other test uses them), and the held victim
     victim_id, owner_token = extra["held"].split()
-    seats = [(room.avatars[46], room.tokens[46]), (room.avatars[47], room.tokens[47])]
-    seats.append((victim_id, auth.sign(SECRET, "join", room.id, [victim_id], ttl_s=600.0)))
-    members: list[Member] = []
-    for i, (node, (avatar, token)) in enumerate(zip(nodes, seats, strict=True)):
-        members.append(await Member(f"h{i}@{node.name}", node.url, token, avatar).start())
+    members = await three_with_victim(room, 46, victim_id, nodes, "h")
     try:
-        since = time.monotonic()
-        await wait_until(lambda: in_sync(members, since), 10, why=lambda: report(members, since))
-        victim, rest = members[2], members[:2]  # the victim on node c, deleted through node b
         redis.command("CLIENT", "PAUSE", "5000", "WRITE")
-        t0 = time.monotonic()
-        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{nodes[1].port}") as client:
-            r = await client.delete(
-                f"/api/avatars/{victim_id}", headers={"Authorization": f"Bearer {owner_token}"}
-            )
-        assert r.status_code == 204, r.text
-        took = await wait_until(
-            lambda: victim.closed is not None and all(not m.holds(victim_id) for m in rest),
-            12.0,
-            why=lambda: report(members, t0),
-        )
+        took = await delete_through_b(nodes, victim_id, owner_token, members, 12.0)
         print(f"deleted while Redis was paused: the session on c ended {took:.2f} s after")
-        assert victim.closed == 4404
+        assert members[2].closed == 4404
         assert took >= 4.0, "the pause held the event back"
         # and the room goes on for the others once Redis is back
-        t1 = time.monotonic()
+        rest, t1 = members[:2], time.monotonic()
         await wait_until(lambda: in_sync(rest, t1), 5, why=lambda: report(rest, t1))
     finally:
         await stop_all(members)

@@ -87,4 +87,6 @@ def test_the_batching_peer_delivers_every_update_in_few_messages(script: str) ->
     assert 20 <= f["frames_per_s"]["min"] <= f["frames_per_s"]["max"] <= 95
     assert doc["received_messages_per_s"] < doc["delivered_updates_per_s"] / 2
     assert doc["latency_ms"]["samples"] > 50
+    # the peer's CPU: its pid found by its listening port (runner.server_pid)
+    assert doc["server_cpu_cores"] is not None, (doc["server_pid"], doc.get("nodes"))
     assert doc["server_cpu_cores"] > 0 and doc["bots_cpu_cores"] > 0
