@@ -64,18 +64,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     words = _join_negative_values(sys.argv[1:] if argv is None else argv)
     if words and words[0] in SERVER_COMMANDS:  # a server: none of the client side
         args = parser((mien_server.commands,)).parse_args(words)
+        from pydantic import ValidationError
+
+        from mien_server.settings import describe_error
+
         try:
             return int(args.func(args))
+        except ValidationError as e:  # a MIEN_* setting (or an option) out of range: one line
+            print(f"mien {args.command}: bad setting: {describe_error(e)}", file=sys.stderr)
+            return 2
         except KeyboardInterrupt:
             return 130
     args = parser().parse_args(words)
+    from pydantic import ValidationError
+
     from mien_client.errors import ClientError
     from mien_face.errors import FaceError
+    from mien_server.settings import describe_error
 
     try:
         return int(args.func(args))
     except (FaceError, ClientError) as e:  # a problem the user can fix: one line, exit 2
         print(f"mien {args.command}: {e}", file=sys.stderr)
+        return 2
+    except ValidationError as e:  # mien demo / live-demo: a MIEN_* setting out of range
+        print(f"mien {args.command}: bad setting: {describe_error(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -39,15 +39,17 @@ class Settings(BaseSettings):
     allowed_origins: list[str] = Field(default_factory=list)
     public_url: str | None = None  # base URL for links; default http://host:port
 
-    tick_hz: float = 30.0  # the rate clients sample state at (frames: the next three)
-    frame_delay_s: float = 0.010  # the most a change waits for others to share its frame
-    max_frame_hz: float = 90.0  # the most frames a room sends per second
+    # the rate clients sample state at (frames: the next three)
+    tick_hz: float = Field(default=30.0, gt=0)
+    # the most a change waits for others to share its frame
+    frame_delay_s: float = Field(default=0.010, ge=0)
+    max_frame_hz: float = Field(default=90.0, gt=0)  # the most frames a room sends per second
     # the most frame writes (members x frames) a room makes per second: past it, frames get
     # fewer and fuller, never fewer than tick_hz a second (docs/PERFORMANCE.md)
-    max_room_writes_per_s: float = 30000.0
+    max_room_writes_per_s: float = Field(default=30000.0, gt=0)
     # a member that has not read a frame this many ticks (beyond its round trip) after it
     # was written is skipped; it gets a Snapshot once it has caught up (ws.PROBE_TAG)
-    max_lag_ticks: float = 0.75
+    max_lag_ticks: float = Field(default=0.75, gt=0)
     presence_interval_s: float = 0.25  # joins/leaves (and Rosters) at most this often
     max_frame_bytes: int = 64 * 1024
     max_upload_bytes: int = 8 * 1024 * 1024
@@ -113,3 +115,18 @@ class Settings(BaseSettings):
 
     def base_url(self) -> str:
         return self.public_url or f"http://{self.host}:{self.port}"
+
+
+def describe_error(exc: Exception) -> str:
+    """A settings ValidationError as the operator set it: one line a bad variable,
+    ``MIEN_NAME=value: what is wrong`` (command-line options map onto the same fields)."""
+    errors = getattr(exc, "errors", None)
+    if errors is None:
+        return str(exc)
+    lines = []
+    for err in errors():
+        name = "MIEN_" + "_".join(str(part) for part in err.get("loc", ())).upper()
+        value = err.get("input")
+        shown = "" if isinstance(value, dict) else f"={value}"
+        lines.append(f"{name}{shown}: {err.get('msg', 'not valid')}")
+    return "; ".join(lines) or str(exc)
