@@ -229,15 +229,15 @@ def spawn_server(
         log.close()
 
 
-def server_pid(port: int, tries: int = 10) -> int | None:
-    """The pid listening on 127.0.0.1:port, if this user may see it. The scan of every
-    process's sockets fails as a whole when a process ends during it (a busy machine),
-    and a socket whose owner it could not read comes back without a pid; either way the
-    scan is tried again (a clean-clone run of a17c98d got no pid, and no server CPU, for
-    a peer that was listening)."""
+def server_pid(port: int, tries: int = 30) -> int | None:
+    """The pid listening on 127.0.0.1:port, if this user may see it. Tried again (every
+    0.1 s) while nothing listens there yet (a peer prints its port once bound, before it
+    listens: on a busy machine the scan came first, and two clean-clone runs got no
+    server CPU for the batching peer), while the scan fails as a whole (a process ended
+    during it) and while the socket comes back without its owner's pid."""
     for _ in range(tries):
         try:
-            found = [
+            found: list[int | None] = [
                 c.pid
                 for c in psutil.net_connections(kind="tcp")
                 if c.laddr and c.laddr.port == port and c.status == psutil.CONN_LISTEN
@@ -245,7 +245,7 @@ def server_pid(port: int, tries: int = 10) -> int | None:
         except psutil.Error:
             found = [None]
         pid = next((p for p in found if p is not None), None)
-        if pid is not None or not found:
+        if pid is not None:
             return pid
         time.sleep(0.1)
     return None
@@ -527,6 +527,10 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
         if opts.target == "mien" and opts.recorders > 0:
             _wait_announced(workers, opts, limit)
         joined_s = time.time() - started - setup_s
+        # a server not found before the joins surely listens now
+        pids = [
+            p if p is not None else server_pid(port, 5) for p, port in zip(pids, ports, strict=True)
+        ]
         procs: list[psutil.Process | None] = []
         for p in pids:
             try:
