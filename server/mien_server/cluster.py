@@ -65,9 +65,9 @@ RENEW_S = 1.0  # the owner renews its lease this often
 UP_DELAY_S = 0.002  # a follower's change waits at most this for others to share its uplink
 # a follower aims its uplink to reach the owner this long before the owner's next frame
 # is due (so changes made on another node make the owner's next frame, as local ones do).
-# None: the owner waits for an uplink it expects (UP_WAIT_S), so one aimed at the due
+# Zero: the owner waits for an uplink it expects (UP_WAIT_S), so one aimed at the due
 # time costs at most that wait, where a margin costs every follower's change its length
-# (3 ms gave a follower's changes +5.2-5.4 ms at p99 over the owner's, 0 gave +0.3-5.3;
+# (3 ms gave a follower's changes +5.2-5.5 ms at p99 over the owner's, 0 gave +0.3-5.3;
 # docs/PERFORMANCE.md "Rooms across nodes")
 UP_MARGIN_S = 0.0
 # the owner's frame waits at most this for an uplink it expects (a node that sent one for
