@@ -188,11 +188,14 @@ async def test_gap_then_snapshot_request_resyncs() -> None:
             await a.ws.send(encode(StateUpdate(0, Fields(wrinkle=i / 4))))
             await asyncio.sleep(0.05)
         await asyncio.sleep(0.1)
-        # the viewer "missed" everything so far: it asks for a Snapshot
+        # the viewer "missed" everything so far: it asks for a Snapshot. One the server
+        # sent before may come first: on a loaded machine the viewer can be late with
+        # the read probe, be skipped, and resume from a Snapshot made then, before a0's
+        # seat was in a frame (a clean-clone run of 68e10a3 read one with no members)
         await viewer.ws.send(encode(SnapshotRequest()))
         while True:
             msg = await viewer.binary()
-            if isinstance(msg, Snapshot):
+            if isinstance(msg, Snapshot) and msg.members:
                 break
         assert msg.members == (Join(0, "a0"),)
         assert msg.entries[0].fields.wrinkle == 128 / 255
