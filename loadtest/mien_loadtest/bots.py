@@ -182,6 +182,10 @@ class Worker:
         }
         self.total_messages = 0
         self.rx_bytes = 0  # bytes read, for the runner's "has the room gone quiet" check
+        # one buffer every recv reads into: a fresh RECV_CHUNK bytes object a recv is
+        # malloc's mmap and munmap each time (it is past the mmap threshold)
+        self.rbuf = bytearray(RECV_CHUNK)
+        self.rview = memoryview(self.rbuf)
         self.rnd = random.Random(cfg.get("seed", 0))
         self.sent_log: list[tuple[int, int, int, float]] = []  # room, probe, k, t
         self.recv_log: list[tuple[int, int, int, float]] = []  # room, slot, k, t
@@ -313,17 +317,17 @@ class Worker:
 
     def receive(self, bot: Bot, now: float, measuring: bool) -> None:
         try:
-            chunk = bot.sock.recv(RECV_CHUNK)
+            k = bot.sock.recv_into(self.rbuf)
         except BlockingIOError:
             return
         except OSError as e:
             self.lost(bot, f"recv: {e.strerror}")
             return
-        if not chunk:
+        if not k:
             self.lost(bot, "closed by the server")
             return
-        bot.rx += chunk
-        self.rx_bytes += len(chunk)
+        bot.rx += self.rview[:k]
+        self.rx_bytes += k
         self.parse(bot, now, measuring)
 
     def parse(self, bot: Bot, now: float, measuring: bool) -> None:
