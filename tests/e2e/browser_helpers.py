@@ -183,11 +183,13 @@ def open_room_page(
     viewport: tuple[int, int] = (1280, 800),
     scale: float | None = None,
     ready_ms: float = 30_000,
+    before: Any = None,
 ) -> Any:
     """A page in a fresh browser context (its own localStorage) at ``url``; ``face`` (an
     avatar as the REST API created it) is saved there as this browser's chosen face;
     ``scale`` is the device pixel ratio (0.5: zoomed out to 50 %); ``ready_ms`` how long
-    the page may take to expose ``window.mienTest``."""
+    the page may take to expose ``window.mienTest``; ``before(page)`` runs before the
+    page loads (listeners that must see everything the page does)."""
     size = {"width": viewport[0], "height": viewport[1]}
     if scale is None:
         context = browser.new_context(viewport=size)
@@ -204,6 +206,8 @@ def open_room_page(
     page.on("console", lambda m: logs.append(f"{m.type}: {m.text}"))
     page.on("pageerror", lambda e: logs.append(f"pageerror: {e}"))
     page.mien_logs = logs
+    if before is not None:
+        before(page)
     page.goto(url)
     page.wait_for_function("window.mienTest !== undefined", timeout=ready_ms)
     return page

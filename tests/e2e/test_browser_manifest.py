@@ -40,9 +40,7 @@ def test_a_v5_page_draws_faces_from_manifests_fetched_once_each(
     room = create_room(server.url, "manifests")
     bots = [Bot(server.url, room, a) for a in avatars]
     try:
-        page = open_room_page(browser, room_link(server.url, room))
         fetched: list[str] = []
-        page.on("request", lambda r: fetched.append("/" + r.url.split("/", 3)[3]))
         sent: list[str] = []
         got: list[str] = []
 
@@ -50,17 +48,20 @@ def test_a_v5_page_draws_faces_from_manifests_fetched_once_each(
             ws.on("framesent", lambda p: sent.append(p) if isinstance(p, str) else None)
             ws.on("framereceived", lambda p: got.append(p) if isinstance(p, str) else None)
 
-        page.on("websocket", on_socket)
+        def listen(page: Any) -> None:  # before the page loads: it may open its socket early
+            page.on("request", lambda r: fetched.append("/" + r.url.split("/", 3)[3]))
+            page.on("websocket", on_socket)
+
+        page = open_room_page(browser, room_link(server.url, room), before=listen)
         page.click("#watch-only")
         members = wait_members(page, 3, timeout_s=60)
         assert {m["avatarId"] for m in members} == {a["id"] for a in avatars}
-        # the Roster is in the version the page's Hello asked for (5). The Hello itself is
-        # checked when Playwright saw it: its first frame can go before the page's socket
-        # reaches the listener above (a clean-clone run of 286fade saw no frame sent)
+        # the listeners are on before the page loads (clean-clone runs of 286fade and
+        # 21a0122 saw none of the page's frames when they were put on after it loaded)
+        hellos = [json.loads(t) for t in sent if t.startswith('{"type":"hello"')]
+        assert hellos and all(h["version"] == 5 for h in hellos), hellos
         roster = json.loads(next(t for t in got if t.startswith('{"type":"roster"')))
         assert roster["version"] == 5
-        hellos = [json.loads(t) for t in sent if t.startswith('{"type":"hello"')]
-        assert all(h["version"] == 5 for h in hellos), hellos
         assert {m["avatar_id"]: m["manifest"] for m in roster["members"]} == {
             a["id"]: manifest_url(a["assets"]) for a in avatars
         }
