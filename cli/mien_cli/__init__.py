@@ -60,19 +60,24 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _bad_setting(command: str, e: Exception) -> int:
+    """A settings ValidationError: one line naming each bad variable, exit 2."""
+    from mien_server.settings import describe_error
+
+    print(f"mien {command}: bad setting: {describe_error(e)}", file=sys.stderr)
+    return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     words = _join_negative_values(sys.argv[1:] if argv is None else argv)
     if words and words[0] in SERVER_COMMANDS:  # a server: none of the client side
         args = parser((mien_server.commands,)).parse_args(words)
         from pydantic import ValidationError
 
-        from mien_server.settings import describe_error
-
         try:
             return int(args.func(args))
-        except ValidationError as e:  # a MIEN_* setting (or an option) out of range: one line
-            print(f"mien {args.command}: bad setting: {describe_error(e)}", file=sys.stderr)
-            return 2
+        except ValidationError as e:  # a MIEN_* setting (or an option) out of range
+            return _bad_setting(args.command, e)
         except KeyboardInterrupt:
             return 130
     args = parser().parse_args(words)
@@ -80,7 +85,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from mien_client.errors import ClientError
     from mien_face.errors import FaceError
-    from mien_server.settings import describe_error
 
     try:
         return int(args.func(args))
@@ -88,7 +92,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"mien {args.command}: {e}", file=sys.stderr)
         return 2
     except ValidationError as e:  # mien demo / live-demo: a MIEN_* setting out of range
-        print(f"mien {args.command}: bad setting: {describe_error(e)}", file=sys.stderr)
-        return 2
+        return _bad_setting(args.command, e)
     except KeyboardInterrupt:
         return 130

@@ -283,7 +283,13 @@ class RoomRuntime:
             presence_interval=s.presence_interval_s,
         )
         self.delay = max(0.0, s.frame_delay_s)
-        self.fastest = self.min_gap = self.gap = 1.0 / s.max_frame_hz
+        # in a cluster each frame is a Redis publish: one a tick unless set
+        hz = (
+            s.max_frame_hz
+            if rt.cluster is None
+            else min(s.max_frame_hz, s.cluster_frame_hz or s.tick_hz)
+        )
+        self.fastest = self.min_gap = self.gap = 1.0 / hz
         self.tick = 1.0 / s.tick_hz
         self.max_writes = max(1.0, s.max_room_writes_per_s)
         # an overloaded loop stretches the gap between frames, to one tick at most: members
@@ -315,9 +321,6 @@ class RoomRuntime:
         self.unsubscribe = rt.backplane.subscribe(rt.node, info.id, self.on_remote)
         # the room's share of the cluster (MIEN_REDIS_URL; cluster.py), None on one node
         self.link: ClusterRoom | None = None if rt.cluster is None else rt.cluster.attach(self)
-        if self.link is not None:  # each frame is a Redis publish: one a tick unless set
-            hz = min(s.max_frame_hz, s.cluster_frame_hz or s.tick_hz)
-            self.fastest = self.min_gap = self.gap = 1.0 / hz
         self.task = asyncio.create_task(self.run(), name=f"mien-room-{info.id}")
 
     def sync_metrics(self) -> None:
