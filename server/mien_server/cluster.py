@@ -1177,6 +1177,11 @@ class ClusterRoom:
             if key.mid not in alive and t1 - since > grace:
                 log.info("cluster: room %s: %s gone (presence expired)", self.id, key.mid)
                 self._leave_remote(key)
+                # its node may be alive, only late (stopped, starved, its first heartbeat
+                # after a Redis restart slow to come): told, it registers the member again
+                # (on_down "unknown"); a dead node hears nothing and nothing comes back
+                self.ctl.setdefault("unknown", []).append(key.mid)
+                self.rr.changed()
 
     # -- owner: the frame ----------------------------------------------------------------------
 

@@ -201,6 +201,42 @@ async def test_slow_subscriber_is_dropped_and_recovers(
         await stop_all(members)
 
 
+async def test_a_paused_follower_comes_back(
+    seeded: Seeded, redis_server: RedisServer, nodes: list[NodeProcess]
+):
+    """A follower stops past the presence TTL (SIGSTOP: a stalled process, a long GC, a
+    machine swapping; the case a clean-clone run met after a Redis restart, when a
+    node's first heartbeat came late): the owner drops its members as gone. When it runs
+    again nothing was lost on its pub/sub connection, so only the owner can tell it: its
+    members are registered again and everyone sees them move within the bound."""
+    room = seeded.room()
+    members = await members_on(room, nodes)
+    try:
+        owner = owner_of(redis_server, room)
+        paused = next(n for n in nodes if n.name != owner)
+        ours = [m for m in members if m.url == paused.url]
+        rest = [m for m in members if m.url != paused.url]
+        os.kill(paused.proc.pid, signal.SIGSTOP)
+        try:
+            # past the 1.5 s presence TTL and the owner's grace: the others see them leave
+            await wait_until(
+                lambda: all(not m.holds(g.avatar) for m in rest for g in ours), 6, step=0.05
+            )
+        finally:
+            os.kill(paused.proc.pid, signal.SIGCONT)
+        t0 = time.monotonic()
+        took = await wait_until(
+            lambda: in_sync(members, t0), SYNC_BOUND_S + 3, why=lambda: report(members, t0)
+        )
+        print(f"paused follower: its members dropped, back in sync {took:.2f} s after it ran")
+        assert took <= SYNC_BOUND_S
+        assert all(m.closed is None for m in members)
+        key = f"mien:{{{room.id}}}:members"
+        await wait_until(lambda: redis_server.command("ZCARD", key) == 6, 2)
+    finally:
+        await stop_all(members)
+
+
 async def test_room_full_counts_every_node(seeded: Seeded, nodes: list[NodeProcess]):
     room = seeded.small
     members = []
