@@ -154,7 +154,10 @@ def serve(args: argparse.Namespace) -> int:
     config = uvicorn_config(settings)
     if args.loop == "uvloop":  # measured: docs/PERFORMANCE.md
         if importlib.util.find_spec("uvloop") is None:
-            print("mien serve: --loop uvloop needs uvloop (pip install uvloop)", file=sys.stderr)
+            print(
+                "mien serve: --loop uvloop needs uvloop (pip install 'mien[uvloop]')",
+                file=sys.stderr,
+            )
             return 2
         config.loop = "uvloop"
     MienServer(config).run()
