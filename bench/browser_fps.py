@@ -13,7 +13,9 @@ time of Chromium's GPU process (where SwiftShader rasterises) per frame. Beside 
 N, the floor: the same browser presenting a bare WebGL 2 canvas of the room canvas's size,
 only cleared each frame (no draw) -- what the browser costs before mien draws anything.
 Usage: ``python bench/browser_fps.py [--avatars 20 50] [--seconds 10] [--paths tiles grid]
-[--shots DIR]`` (``--shots`` saves a 1280×800 screenshot per path and N)."""
+[--shots DIR] [--breakdown]`` (``--shots`` saves a 1280×800 screenshot per path and N;
+``--breakdown`` adds the grid with each of its passes left out in turn, and the page
+with none drawn: see BREAKDOWN)."""
 
 from __future__ import annotations
 
@@ -202,9 +204,45 @@ def gpu_cpu_s() -> float:
     return total
 
 
-def measure(page: Any, path: str, seconds: float, shot: Path | None) -> dict[str, Any]:
-    """Switch the page to ``path`` (its faces stay loaded), then measure a window."""
+# --breakdown: the grid path with some of its passes left out, to say what each costs.
+# The page's WebGL calls are wrapped (instrumentation of this bench only, not the client's
+# code): the cell pass is the grid's one drawArraysInstanced, the pupil pass the
+# drawElementsInstanced of the eye triangles, every other one a face pass. "page only"
+# leaves out every pass and clears the canvas instead: the tiles still advance, the
+# canvas still changes every frame, so what is left is what the page costs (uploads,
+# compositing the page over the changed canvas, presenting it) before a face is drawn.
+PASSES = ("cell", "pupil", "face")
+BREAKDOWN = [
+    ("grid", ()),
+    ("grid, no cell pass", ("cell",)),
+    ("grid, no pupil pass", ("pupil",)),
+    ("grid, no face pass", ("face",)),
+    ("page only (a clear, no pass)", (*PASSES, "clear")),
+]
+SKIP_PASSES = """(skip) => { const st = mienTest.view().stage, gl = st.gl;
+  window.__skip = new Set(skip);
+  if (gl.__skipWrapped) return; gl.__skipWrapped = true;
+  const eyes = st.renderer.mesh.eyeIndex.length;
+  const dai = gl.drawArraysInstanced.bind(gl), dei = gl.drawElementsInstanced.bind(gl);
+  gl.drawArraysInstanced = (...a) => {
+    if (!window.__skip.has("cell")) return dai(...a);
+    if (window.__skip.has("clear")) {
+      gl.clearColor(0, 0, 0, 0); gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT); }
+  };
+  gl.drawElementsInstanced = (mode, count, type, offset, n) => {
+    if (!window.__skip.has(count === eyes ? "pupil" : "face")) dei(mode, count, type, offset, n);
+  };
+}"""
+
+
+def measure(
+    page: Any, path: str, seconds: float, shot: Path | None, skip: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """Switch the page to ``path`` (its faces stay loaded), then measure a window
+    (``skip``: the grid passes left out, --breakdown)."""
     page.evaluate(f"mienTest.view().stage.usePath({path!r})")
+    if skip or page.evaluate("window.__skip !== undefined"):
+        page.evaluate(SKIP_PASSES, list(skip))
     time.sleep(2.0)  # past the switch's texture uploads
     cdp = page.context.new_cdp_session(page)
     cdp.send("Performance.enable")
@@ -310,7 +348,12 @@ def off_loop(coro: Any) -> Any:
 
 
 def run_room(
-    browser: Any, n: int, paths: list[str], seconds: float, shots: Path | None
+    browser: Any,
+    n: int,
+    paths: list[str],
+    seconds: float,
+    shots: Path | None,
+    breakdown: bool = False,
 ) -> list[dict[str, Any]]:
     """One server and room of ``n`` bot-driven avatars; each path measured in turn."""
     from mien_server import auth
@@ -325,13 +368,18 @@ def run_room(
             watch = auth.sign(SECRET, "join", room, [], ttl_s=3600.0)
             # one page (its faces loaded once), the paths in turn: ?stage= picks the first
             page = open_room(browser, f"{srv.url}/?stage={paths[0]}#room={room}&token={watch}", n)
-            for path in paths:
-                shot = shots / f"room-{n}-{path}.png" if shots else None
-                r = measure(page, path, seconds, shot)
+            runs = [(path, path, ()) for path in paths]
+            if breakdown:
+                runs += [(label, "grid", skip) for label, skip in BREAKDOWN[1:]]
+            for label, path, skip in runs:
+                name = label.split(" (")[0].replace(", ", "-").replace(" ", "-")
+                shot = shots / f"room-{n}-{name}.png" if shots else None
+                r = measure(page, path, seconds, shot, skip)
+                r["path"] = label
                 r["avatars"] = n
                 rows.append(r)
                 print(
-                    f"N={n:3d} {r['path']:5s} tile {r['tile_px']:3d}px: "
+                    f"N={n:3d} {r['path']:28s} tile {r['tile_px']:3d}px: "
                     f"{r['fps_median']:5.1f} fps median, p95 frame {r['p95_ms']:6.1f} ms, "
                     f"stalls>250ms {r['stalls']:2d}, main thread {r['busy_pct']:4.1f} % busy, "
                     f"GPU process {r['gpu_ms_per_frame']:5.1f} ms CPU/frame ({r['frames']} frames)",
@@ -360,6 +408,11 @@ def main() -> None:
     ap.add_argument("--paths", nargs="+", default=["tiles", "grid"], choices=["tiles", "grid"])
     ap.add_argument("--shots", type=Path, help="save a screenshot per path and N here")
     ap.add_argument("--json", type=Path, help="also write the rows as JSON")
+    ap.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="also the grid with each pass left out, and the page with no pass (what each costs)",
+    )
     args = ap.parse_args()
     if any(not 1 <= n <= 200 for n in args.avatars):
         ap.error("--avatars: 1..200")
@@ -373,7 +426,7 @@ def main() -> None:
         browser = launch_browser(p)
         try:
             for n in args.avatars:
-                rows += run_room(browser, n, args.paths, args.seconds, args.shots)
+                rows += run_room(browser, n, args.paths, args.seconds, args.shots, args.breakdown)
         finally:
             browser.close()
     if args.json:
