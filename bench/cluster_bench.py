@@ -33,6 +33,7 @@ import asyncio
 import contextlib
 import multiprocessing
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -402,6 +403,45 @@ def show(r: dict[str, Any]) -> None:
     )
 
 
+async def pairs(
+    k: int, rooms: list[Room], data: Path, work: Path, redis: RedisServer, n: int, seconds: float
+) -> None:
+    """The goal's comparison (cross-node p99 at most 5 ms over one node at N = 200), ``k``
+    times: one node at the cluster's frame rate, then the same room size on 3 nodes, in
+    alternation, so slow drifts of the machine fall on both rows alike. One node's own
+    p99 moves 2-4 ms from run to run here: a single pair says little, their median more."""
+    diffs = []
+    for i in range(k):
+        solo = start_nodes(["solo"], data, "", work, **LIMITS, max_frame_hz=str(TICK_HZ))
+        try:
+            one = await measure(f"pair {i + 1}, one node", solo, rooms[2 * i], n, seconds, None)
+        finally:
+            for nd in solo:
+                nd.stop()
+        trio = start_nodes(["a", "b", "c"], data, redis.url, work, **LIMITS)
+        try:
+            three = await measure(
+                f"pair {i + 1}, 3 nodes", trio, rooms[2 * i + 1], n, seconds, redis
+            )
+        finally:
+            for nd in trio:
+                nd.stop()
+        d = three["cross_p99"] - one["same_p99"]
+        diffs.append(d)
+        paths = "; ".join(f"{p} {b:.1f}" for p, (_, b) in three["paths"].items())
+        print(
+            f"  pair {i + 1}: one node p99 {one['same_p99']:.1f} ms, across nodes p99 "
+            f"{three['cross_p99']:.1f} ms ({paths}): {d:+.1f} ms; frames/s "
+            f"{one['fps']:.1f} / {three['fps']:.1f}",
+            flush=True,
+        )
+    within = sum(1 for d in diffs if d <= 5.0)
+    print(
+        f"across nodes minus one node, p99, N={n}: median {statistics.median(diffs):+.1f} ms "
+        f"(runs {', '.join(f'{d:+.1f}' for d in diffs)}); {within} of {k} within +5 ms"
+    )
+
+
 async def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=30, help="members in the room")
@@ -415,20 +455,34 @@ async def main() -> None:
         help="skip the two rows that swap frame rates (one node at the cluster's, three "
         "nodes at one node's)",
     )
+    ap.add_argument(
+        "--pairs",
+        type=int,
+        default=0,
+        metavar="K",
+        help="only the goal's comparison, K times in alternation: one node at the "
+        "cluster's frame rate, then 3 nodes; prints each pair's p99 difference and "
+        "their median",
+    )
     args = ap.parse_args()
     if args.n < PROBES or any(n < PROBES for n in args.sweep):
         ap.error(f"N must be at least {PROBES} (the probes)")
+    if not 0 <= args.pairs <= 20:
+        ap.error("--pairs: 0..20")
     top = max([args.n, *args.sweep])
     with tempfile.TemporaryDirectory(prefix="mien-cluster-bench-") as tmp:
         work = Path(tmp)
         data = work / "data"
         runs = 4 + len(args.sweep)
-        rooms = await seed_store(data, SECRET, runs + 2, top, top, 1000)
-        spare = rooms[runs:]  # the two frame-rate rows
+        rooms = await seed_store(data, SECRET, runs + 2 + 2 * args.pairs, top, top, 1000)
+        spare = rooms[runs:]  # the two frame-rate rows, then the pairs' rooms
         redis = RedisServer(free_port(), work).start()
         print(f"cluster bench: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
         results = []
         try:
+            if args.pairs:
+                await pairs(args.pairs, spare[2:], data, work, redis, args.n, args.seconds)
+                return
             # one node at its default rate (up to 90 frames a second), then at the
             # cluster's (one frame a tick, MIEN_CLUSTER_FRAME_HZ unset: tick_hz)
             solos = [("one node", rooms[0], {})]
