@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import heapq
+import itertools
 import json
 import os
 import random
@@ -50,7 +51,7 @@ RECV_CHUNK = 1 << 18
 @dataclass
 class Avatar:
     slot: int
-    events: Iterator[Event]
+    events: Iterator[Event | Wired]
     offset: float  # this avatar's phase: script time 0 is GO + offset
     probe: int = -1  # probe index in its room, or -1
     k: int = 0  # probe counter
@@ -75,6 +76,25 @@ class Bot:
     frames: int = 0  # messages holding state, read in the measured window
     last_frame: float = 0.0  # when the latest of them was read (the window's start before)
     max_gap: float = 0.0  # the largest gap between frames (s), the window's edges included
+
+
+# Every sinusoid of the continuous scripts repeats each REPLAY_S (each of their frequencies
+# times 20 s is a whole number), and their saccades land at random: a bot encodes the
+# first REPLAY_S of each avatar's script before the run and replays those bytes, period
+# after period, instead of stepping the script and encoding each update as it goes
+# (6.4 + 4.3 us an update measured: 0.32 of a core for 30,000 updates a second, the
+# bots' share of a 2-core machine that the server needs). The stream a server sees is
+# the script's own, every field changing every tick; only the saccades repeat.
+REPLAY_S = 20.0
+REPLAYED = ("continuous", "continuous-tracking")
+
+
+@dataclass(slots=True)
+class Wired:
+    """A script event already encoded for the wire (``Worker.replay``)."""
+
+    t: float
+    data: bytes
 
 
 def _script(name: str, seed: int, tick_hz: float) -> Iterator[Event]:
@@ -269,14 +289,13 @@ class Worker:
         probe_ids = spec.get("probes", [])
         for i, slot in enumerate(slots):
             seed = spec["seeds"][i] if i < len(spec.get("seeds", [])) else rnd.randrange(1 << 30)
-            bot.avatars.append(
-                Avatar(
-                    slot,
-                    _script(self.cfg["script"], seed, hz),
-                    rnd.uniform(0.0, 1.0 / hz),
-                    probe_ids[i] if i < len(probe_ids) else -1,
-                )
+            script = _script(self.cfg["script"], seed, hz)
+            av = Avatar(
+                slot, script, rnd.uniform(0.0, 1.0 / hz), probe_ids[i] if i < len(probe_ids) else -1
             )
+            if self.cfg["script"] in REPLAYED and av.probe < 0:  # (a probe's gaze counts)
+                av.events = self.replay(av, script, hz)
+            bot.avatars.append(av)
         self.bots.append(bot)
         self.sel.register(sock, selectors.EVENT_READ, bot)
         # what came after the Snapshot during setup (a read probe's ping, say) is answered
@@ -293,6 +312,29 @@ class Worker:
         if t == "naive":
             return naive_update(av.slot, fields)
         return av.ws13.message(av.slot, fields)
+
+    def replay(self, av: Avatar, events: Iterator[Event], hz: float) -> Iterator[Event | Wired]:
+        """The first REPLAY_S of ``av``'s script encoded now, in order (so a stateful
+        encoder sees what it would live), then those bytes again, every REPLAY_S later.
+        The first event (it carries the gaze speed) goes once."""
+        per = REPLAY_S * hz
+        if abs(per - round(per)) > 1e-6:  # no whole number of ticks: encoded live
+            return events
+        first = next(events)
+        head = Wired(first.t, self.encode(av, first.fields))
+        cycle = []
+        for _ in range(round(per)):
+            ev = next(events)
+            cycle.append((ev.t, self.encode(av, ev.fields)))
+
+        def wired() -> Iterator[Event | Wired]:
+            yield head
+            for k in itertools.count():
+                base = k * REPLAY_S
+                for t, data in cycle:
+                    yield Wired(base + t, data)
+
+        return wired()
 
     def flush_out(self, bot: Bot) -> None:
         if not bot.out or not bot.alive:
@@ -390,7 +432,7 @@ class Worker:
         cfg = self.cfg
         m0, m1, stop = go + cfg["measure_from"], go + cfg["measure_to"], go + cfg["stop_after"]
         heap: list[tuple[float, int, int]] = []
-        pending: dict[tuple[int, int], Event] = {}
+        pending: dict[tuple[int, int], Event | Wired] = {}
         for bi, bot in enumerate(self.bots):
             for ai, av in enumerate(bot.avatars):
                 ev = next(av.events)
@@ -424,14 +466,15 @@ class Worker:
                 av = bot.avatars[ai]
                 ev = pending[(bi, ai)]
                 if bot.alive:
-                    fields = ev.fields
-                    if av.probe >= 0:
-                        av.k += 1
-                        fields = fields.merge(Fields(gaze=counter_gaze(av.k)))
+                    if not isinstance(ev, Wired):
+                        fields = ev.fields
+                        if av.probe >= 0:
+                            av.k += 1
+                            fields = fields.merge(Fields(gaze=counter_gaze(av.k)))
                     if len(bot.out) > OUT_LIMIT:
                         st["client_skipped"] += 1
                     else:
-                        data = self.encode(av, fields)
+                        data = ev.data if isinstance(ev, Wired) else self.encode(av, fields)
                         bot.out += data
                         touched.add(bi)
                         if measuring:
