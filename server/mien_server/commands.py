@@ -111,11 +111,16 @@ def tune_gc() -> None:
     collection walks every tracked object — imports, the app, every connection — and at
     500 members took 60-150 ms, several times in 10 s (measured with gc.callbacks): each
     one a frame that much late for every member. So: freeze what exists at start (the
-    imports and the app; never garbage), and collect the young generations less often
-    (a gen-0 pass over 50,000 objects is a few ms), which makes full passes rare."""
+    imports and the app; never garbage), and keep full passes rare. The young passes are
+    kept short rather than rare: at 1000 members a generation-0 pass over 50,000 objects
+    took 13-18 ms on a loaded 2-core machine (a late frame for everyone every few
+    seconds), over 10,000 objects 4-8 ms. Generation 1 runs every 100 of them, as often as
+    before in allocations (10,000 x 100 against 50,000 x 20), and a full pass at most
+    every 100 of those, a tenth as often as before (Python adds: only once the long-lived
+    objects grew by a quarter). docs/PERFORMANCE.md, "A full-rate 1000-member room"."""
     gc.collect()
     gc.freeze()
-    gc.set_threshold(50_000, 20, 10)
+    gc.set_threshold(10_000, 100, 100)
 
 
 def port_busy(host: str, port: int, command: str) -> str | None:
