@@ -544,6 +544,7 @@ def main() -> int:
     print(f"READY {len(worker.bots)}", flush=True)
     worker.run(worker.wait_for_go())
     result = worker.result()
+    result["nice"] = os.getpriority(os.PRIO_PROCESS, 0)  # as it ran (--bots-nice)
     worker.close()
     print("RESULT " + json.dumps(result), flush=True)
     return 0

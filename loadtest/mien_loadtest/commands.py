@@ -38,6 +38,7 @@ def cmd_loadtest(args: argparse.Namespace) -> int:
         nodes=args.nodes,
         taskset=args.taskset,
         pin=args.pin,
+        bots_nice=args.bots_nice,
         server_args=["--loop", args.loop] if args.loop else [],
     )
     if args.loop and not args.spawn:
@@ -158,6 +159,14 @@ def register(subparsers: Any) -> None:
     )
     pin.add_argument(
         "--pin", action="store_true", help="the server(s) on the first CPU, the bots on the rest"
+    )
+    p.add_argument(
+        "--bots-nice",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the bots at niceness N (1..19): they yield the CPU to the server when "
+        "both are runnable (default 0)",
     )
     p.add_argument(
         "--loop",

@@ -35,6 +35,8 @@ Fields (rates are per second of the measured window):
 - ``nodes``: with several servers (``--server URL1,URL2``), per node: its receivers,
   delivered updates/s, server CPU and the receivers' frames.
 - ``cpus``: the CPUs the server(s) and the bots ran on (``--pin``/``--taskset``).
+- ``bots_nice``: the niceness each bot process ran at (``--bots-nice``), the distinct
+  values.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ FIELDS = (
     "server_cpu_us_per_delivered",
     "server_cpu_cores",
     "bots_cpu_cores",
+    "bots_nice",
     "latency_ms",
     "arrival_age",
     "receivers_frames",
@@ -204,6 +207,7 @@ def reduce(
         "server_cpu_cores": cpu / server["cpu_window_s"] if cpu is not None else None,
         "bots_cpu_cores": bots_cpu / T,
         "bot_processes": len(results),
+        "bots_nice": sorted({int(r.get("nice", 0)) for r in results}),
         "latency_ms": {
             "samples": int(lat.size),
             "p50": _pct(lat, 50) * 1e3,

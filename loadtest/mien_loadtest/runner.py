@@ -61,6 +61,10 @@ class Options:
     spread: str = "rooms"  # several servers: "rooms" or "members" round robin
     taskset: str | None = None  # "SERVER_CPUS:BOT_CPUS", e.g. "0:1" or "0-1:2-7"
     pin: bool = False  # the same as taskset "<first CPU>:<the others>"
+    # the bots' niceness (0..19): on a machine they share with the server, they yield it
+    # the CPU when both are runnable, so what is measured is the server, not the turns
+    # the scheduler gives each (docs/PERFORMANCE.md "A full-rate 1000-member room")
+    bots_nice: int = 0
     nodes: int = 1  # with spawn: this many mien serve sharing one store and a Redis
 
 
@@ -161,6 +165,8 @@ def check(opts: Options) -> None:
             f"--spread rooms puts each room on one of the {k} servers: give "
             f"--rooms {k} or more, or --spread members for servers that share rooms"
         )
+    if not 0 <= opts.bots_nice <= 19:
+        raise LoadTestError(f"--bots-nice: {opts.bots_nice} is outside 0..19")
     cpu_sets(opts)
 
 
@@ -320,7 +326,7 @@ class WorkerProc:
         stdin.flush()
 
 
-def _start_worker(cfg: dict[str, Any], cpus: list[int] | None = None) -> WorkerProc:
+def _start_worker(cfg: dict[str, Any], cpus: list[int] | None = None, nice: int = 0) -> WorkerProc:
     proc = subprocess.Popen(
         [sys.executable, "-m", "mien_loadtest.bots"],
         stdin=subprocess.PIPE,
@@ -330,6 +336,8 @@ def _start_worker(cfg: dict[str, Any], cpus: list[int] | None = None) -> WorkerP
     )
     if cpus is not None:  # before it reads its configuration and starts threads
         os.sched_setaffinity(proc.pid, cpus)
+    if nice:
+        os.setpriority(os.PRIO_PROCESS, proc.pid, os.getpriority(os.PRIO_PROCESS, 0) + nice)
     w = WorkerProc(proc)
     w.start_reader()
     w.send(json.dumps(cfg))
@@ -513,7 +521,9 @@ def _run(opts: Options, tmp: Path) -> dict[str, Any]:
         for i, bots in enumerate(specs):
             if not bots:
                 continue
-            w = _start_worker({**base_cfg, "bots": bots, "seed": opts.seed + i}, bot_cpus)
+            w = _start_worker(
+                {**base_cfg, "bots": bots, "seed": opts.seed + i}, bot_cpus, opts.bots_nice
+            )
             workers.append(w)
             # the probes first: they get the lowest slots
             if i == 0 and not w.ready.wait(limit):

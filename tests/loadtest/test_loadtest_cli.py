@@ -5,6 +5,7 @@ bots' CPU apart); other hosts and unbounded runs are refused."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -26,6 +27,7 @@ def test_a_short_spawned_run_reports_every_field(tmp_path: Path) -> None:
     t0 = time.monotonic()
     args = ["--spawn", "--rooms", "2", "--avatars", "5", "--script", "continuous"]
     args += ["--duration", "3", "--out", str(out), "--plot", str(png), "--quiet"]
+    args += ["--bots-nice", "5"]
     proc = subprocess.run([*MIEN, *args], capture_output=True, text=True, timeout=90)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert time.monotonic() - t0 < 60  # bounded: 3 s of scripts plus setup
@@ -58,6 +60,8 @@ def test_a_short_spawned_run_reports_every_field(tmp_path: Path) -> None:
     # the server's CPU and the bots' apart, each in cores
     assert 0 < doc["server_cpu_cores"] < 2 and 0 < doc["bots_cpu_cores"] < 4
     assert doc["bot_processes"] >= 1
+    # --bots-nice: every bot ran 5 nicer than this test (the server did not)
+    assert doc["bots_nice"] == [os.getpriority(os.PRIO_PROCESS, 0) + 5]
     assert "frames/s per receiver" in proc.stdout and "CPU: server" in proc.stdout
 
 
@@ -109,6 +113,8 @@ def test_other_hosts_are_refused(url: str) -> None:
         (Options(spawn=True, avatars=1000, clients=1000, rooms=8), "--clients"),
         (Options(), "exactly one of"),
         (Options(spawn=True, target="naive"), "--spawn starts mien"),
+        (Options(spawn=True, bots_nice=20), "--bots-nice"),
+        (Options(spawn=True, bots_nice=-1), "--bots-nice"),
     ],
 )
 def test_unbounded_or_contradictory_runs_are_refused(opts: Options, fragment: str) -> None:
