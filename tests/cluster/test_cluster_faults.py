@@ -52,6 +52,19 @@ async def stop_all(members: list[Member]) -> None:
     await asyncio.gather(*(m.stop() for m in members))
 
 
+def at_a_follower(
+    redis: RedisServer, room: Room, nodes: list[NodeProcess], members: list[Member]
+) -> tuple[NodeProcess, list[Member], list[Member]]:
+    """A node that does not own the room, the members on it, and the others."""
+    owner = owner_of(redis, room)
+    node = next(n for n in nodes if n.name != owner)
+    return (
+        node,
+        [m for m in members if m.url == node.url],
+        [m for m in members if m.url != node.url],
+    )
+
+
 def clean(members: list[Member]) -> None:
     for m in members:
         assert m.stale == 0, f"{m.name} applied {m.stale} frames of a stale epoch"
@@ -62,10 +75,7 @@ async def test_kill_a_follower(seeded: Seeded, redis_server: RedisServer, nodes:
     room = seeded.room()
     members = await members_on(room, nodes)
     try:
-        owner = owner_of(redis_server, room)
-        victim = next(n for n in nodes if n.name != owner)
-        gone = [m for m in members if m.url == victim.url]
-        rest = [m for m in members if m.url != victim.url]
+        victim, gone, rest = at_a_follower(redis_server, room, nodes, members)
         await asyncio.sleep(1.0)
         before = time.monotonic()
         rate_before = min(m.rate(before - 1.0, before) for m in rest)
@@ -179,8 +189,7 @@ async def test_slow_subscriber_is_dropped_and_recovers(
     members = await members_on(room, nodes)
     try:
         redis_server.command("CONFIG", "SET", "client-output-buffer-limit", "pubsub 32kb 16kb 1")
-        owner = owner_of(redis_server, room)
-        slow = next(n for n in nodes if n.name != owner)
+        slow, _, _ = at_a_follower(redis_server, room, nodes, members)
         os.kill(slow.proc.pid, signal.SIGSTOP)  # it reads nothing while messages pile up
         try:
             # past what the sockets' buffers hold: Redis's output buffer for it passes 32 kB
@@ -212,10 +221,7 @@ async def test_a_paused_follower_comes_back(
     room = seeded.room()
     members = await members_on(room, nodes)
     try:
-        owner = owner_of(redis_server, room)
-        paused = next(n for n in nodes if n.name != owner)
-        ours = [m for m in members if m.url == paused.url]
-        rest = [m for m in members if m.url != paused.url]
+        paused, ours, rest = at_a_follower(redis_server, room, nodes, members)
         os.kill(paused.proc.pid, signal.SIGSTOP)
         try:
             # past the 1.5 s presence TTL and the owner's grace: the others see them leave
