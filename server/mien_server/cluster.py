@@ -334,8 +334,19 @@ class Node:
         while True:
             ps = self.redis.pubsub(ignore_subscribe_messages=True)
             try:
-                await ps.subscribe(f"mien:node:{self.name}", EVENTS, *self.channels)
+                asked = list(self.channels)
+                await ps.subscribe(f"mien:node:{self.name}", EVENTS, *asked)
                 self.ps = ps
+                # channels wanted (or dropped) while that subscribe was on its way: want()
+                # saw no connection then and left them to us (a room that took or lost
+                # its lease meanwhile, as after a Redis restart; missed, an owner never
+                # heard its followers, and they waited on it for good)
+                late = [c for c in self.channels if c not in asked]
+                dropped = [c for c in asked if c not in self.channels]
+                if late:
+                    await ps.subscribe(*late)
+                if dropped:
+                    await ps.unsubscribe(*dropped)
                 self.connected.set()
                 if self.generation:
                     self.reconnects += 1
