@@ -37,6 +37,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -403,6 +404,19 @@ def show(r: dict[str, Any]) -> None:
     )
 
 
+@contextlib.contextmanager
+def running(
+    names: list[str], data: Path, redis_url: str, work: Path, **env: str
+) -> Iterator[list[NodeProcess]]:
+    """``start_nodes`` with the bench's limits, stopped on the way out."""
+    nodes = start_nodes(names, data, redis_url, work, **LIMITS, **env)
+    try:
+        yield nodes
+    finally:
+        for nd in nodes:
+            nd.stop()
+
+
 async def pairs(
     k: int, rooms: list[Room], data: Path, work: Path, redis: RedisServer, n: int, seconds: float
 ) -> None:
@@ -412,20 +426,12 @@ async def pairs(
     p99 moves 2-4 ms from run to run here: a single pair says little, their median more."""
     diffs = []
     for i in range(k):
-        solo = start_nodes(["solo"], data, "", work, **LIMITS, max_frame_hz=str(TICK_HZ))
-        try:
+        with running(["solo"], data, "", work, max_frame_hz=str(TICK_HZ)) as solo:
             one = await measure(f"pair {i + 1}, one node", solo, rooms[2 * i], n, seconds, None)
-        finally:
-            for nd in solo:
-                nd.stop()
-        trio = start_nodes(["a", "b", "c"], data, redis.url, work, **LIMITS)
-        try:
+        with running(["a", "b", "c"], data, redis.url, work) as trio:
             three = await measure(
                 f"pair {i + 1}, 3 nodes", trio, rooms[2 * i + 1], n, seconds, redis
             )
-        finally:
-            for nd in trio:
-                nd.stop()
         d = three["cross_p99"] - one["same_p99"]
         diffs.append(d)
         paths = "; ".join(f"{p} {b:.1f}" for p, (_, b) in three["paths"].items())
@@ -491,12 +497,8 @@ async def main() -> None:
                     (f"one node, {TICK_HZ:.0f} frames/s", spare[0], {"max_frame_hz": str(TICK_HZ)})
                 )
             for label, room, extra in solos:
-                nodes = start_nodes(["solo"], data, "", work, **LIMITS, **extra)
-                try:
+                with running(["solo"], data, "", work, **extra) as nodes:
                     results.append(await measure(label, nodes, room, args.n, args.seconds, None))
-                finally:
-                    for nd in nodes:
-                        nd.stop()
             designs = [("owner", "3 nodes, owner design", rooms[1], {})]
             if not args.no_rates:
                 designs.append(
@@ -505,40 +507,21 @@ async def main() -> None:
             if not args.no_naive:
                 designs.append(("naive", "3 nodes, every node pubs", rooms[2], {}))
             for design, label, room, extra in designs:
-                nodes = start_nodes(
-                    ["a", "b", "c"],
-                    data,
-                    redis.url,
-                    work,
-                    cluster_design=design,
-                    **LIMITS,
-                    **extra,
-                )
-                try:
+                abc = ["a", "b", "c"]
+                with running(abc, data, redis.url, work, cluster_design=design, **extra) as nodes:
                     results.append(await measure(label, nodes, room, args.n, args.seconds, redis))
-                finally:
-                    for nd in nodes:
-                        nd.stop()
             print("figures (one run):")
             for r in results:
                 show(r)
             if not args.no_faults:
-                nodes = start_nodes(["a", "b", "c"], data, redis.url, work, **LIMITS)
-                try:
+                with running(["a", "b", "c"], data, redis.url, work) as nodes:
                     times = await failover(nodes, rooms[3], redis)
-                finally:
-                    for nd in nodes:
-                        nd.stop()
                 for what, s in times.items():
                     print(f"  failover, {what}: members in sync after {s:.2f} s")
             saturated = None
             for j, n in enumerate(args.sweep):
-                nodes = start_nodes(["a", "b", "c"], data, redis.url, work, **LIMITS)
-                try:
+                with running(["a", "b", "c"], data, redis.url, work) as nodes:
                     r = await measure("3 nodes", nodes, rooms[4 + j], n, args.seconds, redis)
-                finally:
-                    for nd in nodes:
-                        nd.stop()
                 show(r)
                 if saturated is None and (r["fps"] < 24 or r["cross_p99"] > 100):
                     saturated = n
