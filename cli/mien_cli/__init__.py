@@ -69,11 +69,11 @@ def _bad_setting(command: str, e: Exception) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from pydantic import ValidationError
+
     words = _join_negative_values(sys.argv[1:] if argv is None else argv)
     if words and words[0] in SERVER_COMMANDS:  # a server: none of the client side
         args = parser((mien_server.commands,)).parse_args(words)
-        from pydantic import ValidationError
-
         try:
             return int(args.func(args))
         except ValidationError as e:  # a MIEN_* setting (or an option) out of range
@@ -81,8 +81,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt:
             return 130
     args = parser().parse_args(words)
-    from pydantic import ValidationError
-
     from mien_client.errors import ClientError
     from mien_face.errors import FaceError
 

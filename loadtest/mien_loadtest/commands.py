@@ -165,8 +165,8 @@ def register(subparsers: Any) -> None:
         type=int,
         default=0,
         metavar="N",
-        help="run the bots at niceness N (1..19): they yield the CPU to the server when "
-        "both are runnable (default 0)",
+        help="run the bots N nicer than this command (0..19): they yield the CPU to the "
+        "server when both are runnable (default 0)",
     )
     p.add_argument(
         "--loop",

@@ -1190,9 +1190,9 @@ class ClusterRoom:
                 self._leave_remote(key)
                 # its node may be alive, only late (stopped, starved, its first heartbeat
                 # after a Redis restart slow to come): told, it registers the member again
-                # (on_down "unknown"); a dead node hears nothing and nothing comes back
+                # (on_down "unknown"; _leave_remote marked the room changed, so the next
+                # down message goes); a dead node hears nothing and nothing comes back
                 self.ctl.setdefault("unknown", []).append(key.mid)
-                self.rr.changed()
 
     # -- owner: the frame ----------------------------------------------------------------------
 
